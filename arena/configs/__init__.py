@@ -1,0 +1,148 @@
+"""The fixed evaluation sets: 2500 start configurations per scenario, shipped as package data.
+
+Configuration i of a scenario is exactly the world that mpe2's ``reset(seed=i)`` draws: agent positions,
+landmark positions, the goal landmark and (covert communication) the key landmark. Velocities and messages
+start at zero and colours follow from the goal, so these fields are the whole start state. Each set carries a
+sha256 of its content, checked on every load; ``arena configs verify`` regenerates them from mpe2.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass
+from functools import cache
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from arena.scenarios import canonical_name, get
+
+SET_SIZE = 2500
+FIELDS = ("agent_pos", "landmark_pos", "goal", "key", "index")
+DATA = "data"
+MANIFEST = "manifest.json"
+
+
+class ConfigSetError(ValueError):
+    """A configuration set file or array that is missing, malformed or does not match its hash."""
+
+
+@dataclass(frozen=True, eq=False)
+class ConfigSet:
+    """N start configurations of one scenario as read-only numpy arrays.
+
+    ``index`` holds each configuration's id in the full set (its mpe2 seed), so a subset keeps its identity.
+    Indexing by an integer, slice or integer array gives another ConfigSet.
+    """
+
+    scenario: str
+    agent_pos: np.ndarray  # (N, agents, 2) float64
+    landmark_pos: np.ndarray  # (N, landmarks, 2) float64
+    goal: np.ndarray  # (N,) int64, -1 where the scenario has no goal
+    key: np.ndarray  # (N,) int64, -1 where the scenario has no key
+    index: np.ndarray  # (N,) int64
+
+    def __post_init__(self) -> None:
+        spec = get(self.scenario)
+        object.__setattr__(self, "scenario", spec.name)
+        n = len(self.index)
+        shapes = {
+            "agent_pos": ((n, spec.num_agents, 2), np.float64),
+            "landmark_pos": ((n, spec.num_landmarks, 2), np.float64),
+            "goal": ((n,), np.int64),
+            "key": ((n,), np.int64),
+            "index": ((n,), np.int64),
+        }
+        for field, (shape, dtype) in shapes.items():
+            value = np.asarray(getattr(self, field))
+            if value.shape != shape or value.dtype != dtype:
+                raise ConfigSetError(f"{spec.name} configurations: {field} has shape {value.shape} and dtype "
+                                     f"{value.dtype}, expected {shape} {np.dtype(dtype)}")
+            if value.flags.writeable:
+                value = value.copy()
+                value.setflags(write=False)
+            object.__setattr__(self, field, value)
+        if not (np.isfinite(self.agent_pos).all() and np.isfinite(self.landmark_pos).all()):
+            raise ConfigSetError(f"{spec.name} configurations: positions must be finite")
+        for field, present in (("goal", spec.has_goal), ("key", spec.has_key)):
+            values = getattr(self, field)
+            ok = ((values >= 0) & (values < spec.num_landmarks)).all() if present else (values == -1).all()
+            if not ok:
+                expected = f"in [0, {spec.num_landmarks})" if present else "-1 (this scenario has none)"
+                raise ConfigSetError(f"{spec.name} configurations: every {field} must be {expected}")
+
+    def __len__(self) -> int:
+        return len(self.index)
+
+    def __getitem__(self, item: int | slice | np.ndarray | list[int]) -> ConfigSet:
+        if isinstance(item, (int, np.integer)):
+            item = [int(item)]
+        if not isinstance(item, slice):
+            item = np.asarray(item)
+            if item.dtype == bool or not np.issubdtype(item.dtype, np.integer):
+                raise TypeError("index a ConfigSet with an integer, a slice or an integer array")
+        return ConfigSet(self.scenario, *(getattr(self, field)[item] for field in FIELDS))
+
+    def __repr__(self) -> str:
+        return f"ConfigSet({self.scenario!r}, n={len(self)}, sha256={self.sha256[:12]}...)"
+
+    @property
+    def sha256(self) -> str:
+        """Hash of the scenario name and every field's dtype, shape and little-endian bytes."""
+        digest = hashlib.sha256(self.scenario.encode())
+        for field in FIELDS:
+            value = np.ascontiguousarray(getattr(self, field))
+            value = value.astype(value.dtype.newbyteorder("<"), copy=False)
+            digest.update(f"|{field}|{value.dtype.str}|{value.shape}|".encode())
+            digest.update(value.tobytes())
+        return digest.hexdigest()
+
+    def save(self, path: Path) -> None:
+        np.savez_compressed(path, **{field: getattr(self, field) for field in FIELDS})
+
+
+def data_dir() -> Path:
+    return Path(str(resources.files("arena.configs").joinpath(DATA)))
+
+
+def manifest() -> dict[str, dict[str, object]]:
+    path = data_dir() / MANIFEST
+    try:
+        return json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as error:
+        raise ConfigSetError(f"cannot read the configuration manifest {path}: {error}") from None
+
+
+def read(path: Path, scenario: str) -> ConfigSet:
+    """A ConfigSet from an .npz file, refusing pickled objects and malformed arrays."""
+    try:
+        with np.load(path, allow_pickle=False) as arrays:
+            missing = [field for field in FIELDS if field not in arrays]
+            if missing:
+                raise ConfigSetError(f"{path}: missing arrays {', '.join(missing)}")
+            fields = {field: arrays[field] for field in FIELDS}
+    except ConfigSetError:
+        raise
+    except (OSError, ValueError) as error:
+        raise ConfigSetError(f"{path}: not a readable configuration file ({error})") from None
+    return ConfigSet(scenario, **fields)
+
+
+@cache
+def load(name: str) -> ConfigSet:
+    """The fixed 2500 configurations of a scenario (canonical name or mpe2 id), checked against its sha256."""
+    scenario = canonical_name(name)
+    entry = manifest().get(scenario)
+    if entry is None:
+        raise ConfigSetError(f"the configuration manifest has no entry for {scenario}")
+    path = data_dir() / str(entry["file"])
+    configs = read(path, scenario)
+    if configs.sha256 != entry["sha256"]:
+        raise ConfigSetError(f"{path}: content sha256 {configs.sha256} does not match the manifest's "
+                             f"{entry['sha256']}; the file is corrupt or was changed (run `arena configs verify`)")
+    return configs
+
+
+__all__ = ["SET_SIZE", "ConfigSet", "ConfigSetError", "load", "manifest", "read"]

@@ -1,0 +1,111 @@
+"""The bridge to mpe2 itself: draw configurations with its seeded reset, and impose ours on its envs.
+
+Only reference runs (tests, `arena configs verify`, the speed benchmark) import this module, so the batched
+engine never loads mpe2 or pygame.
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+from typing import Any
+
+import numpy as np
+
+from arena.configs import FIELDS, MANIFEST, SET_SIZE, ConfigSet, data_dir
+from arena.scenarios import NAMES, get
+
+
+def mpe2_env(name: str, max_cycles: int = 25) -> Any:
+    """mpe2's PettingZoo ParallelEnv for a scenario, with continuous actions as the paper uses."""
+    module = importlib.import_module(get(name).mpe2_module)
+    return module.parallel_env(continuous_actions=True, max_cycles=max_cycles)
+
+
+def _identity_index(items: list[Any], target: Any) -> int:
+    return next(i for i, item in enumerate(items) if item is target)
+
+
+def read_world(env: Any, name: str) -> dict[str, np.ndarray]:
+    """The configuration fields of the world an mpe2 env holds now."""
+    spec = get(name)
+    world = env.unwrapped.world
+    goal = key = -1
+    if spec.has_goal:
+        goal = _identity_index(world.landmarks, world.agents[0].goal_a)
+    if spec.has_key:  # Alice's key is the very colour array of the key landmark
+        key = _identity_index([landmark.color for landmark in world.landmarks], world.agents[2].key)
+    return {
+        "agent_pos": np.array([agent.state.p_pos for agent in world.agents], dtype=np.float64),
+        "landmark_pos": np.array([landmark.state.p_pos for landmark in world.landmarks], dtype=np.float64),
+        "goal": np.int64(goal),
+        "key": np.int64(key),
+    }
+
+
+def generate(name: str, count: int = SET_SIZE, start: int = 0) -> ConfigSet:
+    """Configurations start..start+count-1: configuration i is what mpe2's `reset(seed=i)` draws."""
+    env = mpe2_env(name)
+    rows = []
+    for seed in range(start, start + count):
+        env.reset(seed=seed)
+        rows.append(read_world(env, name))
+    env.close()
+    stacked = {field: np.stack([row[field] for row in rows]) for field in FIELDS if field != "index"}
+    return ConfigSet(get(name).name, index=np.arange(start, start + count, dtype=np.int64), **stacked)
+
+
+def impose(env: Any, configs: ConfigSet, i: int = 0) -> dict[str, np.ndarray]:
+    """Put configuration `configs[i]` on an mpe2 ParallelEnv and return its observations (as `reset` would).
+
+    The env is reset, then every field mpe2's `reset_world` draws is overwritten, including the colours that
+    follow from the goal; velocities and messages are zeroed.
+    """
+    spec = get(configs.scenario)
+    env.reset()
+    world = env.unwrapped.world
+    for agent, pos in zip(world.agents, configs.agent_pos[i], strict=True):
+        agent.state.p_pos = pos.copy()
+        agent.state.p_vel = np.zeros(world.dim_p)
+        agent.state.c = np.zeros(world.dim_c)
+    for landmark, pos in zip(world.landmarks, configs.landmark_pos[i], strict=True):
+        landmark.state.p_pos = pos.copy()
+        landmark.state.p_vel = np.zeros(world.dim_p)
+    if spec.has_goal:
+        goal = world.landmarks[int(configs.goal[i])]
+        for agent in world.agents:
+            agent.goal_a = goal
+        _recolour(spec.name, world, int(configs.goal[i]))
+    if spec.has_key:
+        world.agents[2].key = world.landmarks[int(configs.key[i])].color
+    return {agent: env.unwrapped.observe(agent) for agent in env.possible_agents}
+
+
+def _recolour(name: str, world: Any, goal: int) -> None:
+    """The goal-dependent colours of mpe2's `reset_world`, which observations may contain."""
+    if name == "keep-away":  # the good agent wears its goal's colour
+        for agent in world.agents:
+            if not agent.adversary:
+                agent.color = np.array([0.25, 0.25, 0.25])
+                agent.color[goal + 1] += 0.5
+    elif name == "physical-deception":  # the goal landmark is green
+        for i, landmark in enumerate(world.landmarks):
+            landmark.color = np.array([0.15, 0.65, 0.15]) if i == goal else np.array([0.15, 0.15, 0.15])
+    elif name == "covert-communication":  # Bob's colour is the goal's
+        world.agents[1].color = world.landmarks[goal].color
+
+
+def build_package_data(names: tuple[str, ...] = NAMES, count: int = SET_SIZE) -> dict[str, dict[str, object]]:
+    """Regenerate the shipped sets from mpe2 and write them with their manifest (maintainers only)."""
+    import mpe2
+
+    entries = {}
+    for name in names:
+        configs = generate(name, count)
+        file = f"{name}.npz"
+        configs.save(data_dir() / file)
+        entries[name] = {"file": file, "count": len(configs), "sha256": configs.sha256,
+                         "generator": f"mpe2 {mpe2.__version__}: {get(name).mpe2_id}.parallel_env("
+                                      "continuous_actions=True).reset(seed=i)"}
+    (data_dir() / MANIFEST).write_text(json.dumps(entries, indent=2) + "\n")
+    return entries

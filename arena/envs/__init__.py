@@ -1,0 +1,235 @@
+"""Batched particle worlds: B environments of one scenario stepped at once, in torch.
+
+>>> env = make("predator-prey", num_envs=64, dtype=torch.float64)
+>>> obs = env.reset(load("predator-prey")[:64])
+>>> obs, rewards, terminated, truncated = env.step(actions)
+
+Semantics are mpe2 1.1.x with ``continuous_actions=True`` and ``max_cycles=25`` (profile ``mpe2``) or the 2018
+MPE (profile ``mpe-2018``). Episodes all last `max_cycles` steps and end by truncation, so the whole batch
+resets together; stepping an ended batch is an error.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, NamedTuple
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from arena.physics import Physics
+from arena.profiles import Profile, get_profile
+from arena.scenarios import RULES, ScenarioSpec, WorldState, canonical_name
+
+if TYPE_CHECKING:
+    from arena.configs import ConfigSet
+
+MAX_CYCLES = 25
+
+
+class Step(NamedTuple):
+    obs: dict[str, Tensor]  # agent -> (B, obs_dim)
+    rewards: dict[str, Tensor]  # agent -> (B,)
+    terminated: Tensor  # (B,) bool; the particle worlds never terminate
+    truncated: Tensor  # (B,) bool; True on the last step of the episode
+
+
+class BatchedEnv:
+    """`num_envs` worlds of one scenario.
+
+    The API is batch-first: observations (B, obs_dim), rewards (B,) and actions (B, act_dim) per agent. The state
+    (`env.state`, a `WorldState`) is stored entity-major and batch-last, (N, 2, B), which is what vectorises.
+    """
+
+    def __init__(self, scenario: str, num_envs: int, profile: str | Profile = "mpe2",
+                 dtype: torch.dtype = torch.float32, device: str | torch.device = "cpu",
+                 seed: int | None = None, max_cycles: int = MAX_CYCLES, compile: bool = False) -> None:
+        if not isinstance(num_envs, int) or num_envs < 1:
+            raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
+        if dtype not in (torch.float32, torch.float64):
+            raise ValueError(f"dtype must be torch.float32 or torch.float64, got {dtype}")
+        if not isinstance(max_cycles, int) or max_cycles < 1:
+            raise ValueError(f"max_cycles must be a positive integer, got {max_cycles!r}")
+        rules = RULES[canonical_name(scenario)]
+        self.spec: ScenarioSpec = rules.spec
+        self.profile = get_profile(profile)
+        self.num_envs = num_envs
+        self.dtype = dtype
+        self.device = torch.device(device)
+        self.max_cycles = max_cycles
+        self.rules = rules(self.profile, dtype, self.device)
+        self.physics = Physics(self.spec.bodies, self.profile, dtype, self.device)
+        self.generator = torch.Generator(device=self.device)
+        self.generator.manual_seed(seed if seed is not None else torch.seed())
+        self.agents: list[str] = list(self.spec.agents)
+        self.obs_dims: dict[str, int] = dict(zip(self.agents, self.spec.obs_dims, strict=True))
+        self.act_dims: dict[str, int] = dict.fromkeys(self.agents, self.spec.act_dim)
+        self.normal_team: list[str] = list(self.spec.normal_team)
+        self.adversary_team: list[str] = list(self.spec.adversary_team)
+        self.state: WorldState | None = None
+        self.t = 0
+        # torch.compile fuses the whole step into a few vectorised loops (2-3x faster on CPU) at the price of a
+        # one-off compilation (seconds, cached on disk); the eager path is the same function.
+        self._transition = self.transition
+        if compile:
+            # every scenario, dtype, profile and batch size specialises the one `transition` function
+            torch._dynamo.config.recompile_limit = max(torch._dynamo.config.recompile_limit, 64)
+            self._transition = torch.compile(self.transition, fullgraph=True)
+
+    @property
+    def name(self) -> str:
+        return self.spec.name
+
+    def __repr__(self) -> str:
+        return (f"BatchedEnv({self.name!r}, num_envs={self.num_envs}, profile={self.profile.name!r}, "
+                f"dtype={self.dtype}, device={self.device})")
+
+    # ---- reset ---------------------------------------------------------------------------------------------
+
+    def reset(self, configs: ConfigSet | None = None) -> dict[str, Tensor]:
+        """Start a new episode in every world, from the given configurations or from fresh draws.
+
+        `configs` must hold exactly `num_envs` configurations of this scenario (e.g. ``load(name)[idx]``).
+        Without it, configurations are drawn from mpe2's reset distribution with this env's torch generator,
+        so training never touches the fixed evaluation sets.
+        """
+        if configs is None:
+            self.state = self.sample_state(self.num_envs)
+        else:
+            self.state = self.state_from_configs(configs)
+        self.t = 0
+        return dict(zip(self.agents, self.observe(self.state), strict=True))
+
+    def sample_state(self, n: int) -> WorldState:
+        """Fresh start states with mpe2's distribution: goal, key, agents in [-1, 1]^2, landmarks in [-r, r]^2."""
+        spec, g, kw = self.spec, self.generator, {"dtype": self.dtype, "device": self.device}
+        index = {"dtype": torch.int64, "device": self.device}
+        goal = (torch.randint(spec.num_landmarks, (n,), generator=g, **index) if spec.has_goal
+                else torch.full((n,), -1, **index))
+        key = (torch.randint(spec.num_landmarks, (n,), generator=g, **index) if spec.has_key
+               else torch.full((n,), -1, **index))
+        agent_pos = torch.rand((spec.num_agents, 2, n), generator=g, **kw) * 2 - 1
+        landmark_pos = (torch.rand((spec.num_landmarks, 2, n), generator=g, **kw) * 2 - 1) * spec.landmark_range
+        return self._start_state(agent_pos, landmark_pos, goal, key)
+
+    def state_from_configs(self, configs: ConfigSet) -> WorldState:
+        from arena.configs import ConfigSet
+
+        if not isinstance(configs, ConfigSet):
+            raise TypeError(f"reset() takes a ConfigSet (e.g. arena.configs.load(name)[idx]), got "
+                            f"{type(configs).__name__}")
+        if configs.scenario != self.name:
+            raise ValueError(f"these configurations belong to {configs.scenario}, not {self.name}")
+        if len(configs) != self.num_envs:
+            raise ValueError(f"reset() needs exactly num_envs={self.num_envs} configurations, got {len(configs)}")
+
+        def tensor(values: np.ndarray, dtype: torch.dtype) -> Tensor:
+            return torch.tensor(values, dtype=dtype, device=self.device)
+
+        def entity_major(positions: np.ndarray) -> Tensor:  # (B, K, 2) -> (K, 2, B)
+            return tensor(positions.transpose(1, 2, 0), self.dtype).contiguous()
+
+        return self._start_state(entity_major(configs.agent_pos), entity_major(configs.landmark_pos),
+                                 tensor(configs.goal, torch.int64), tensor(configs.key, torch.int64))
+
+    def _start_state(self, agent_pos: Tensor, landmark_pos: Tensor, goal: Tensor, key: Tensor) -> WorldState:
+        n = agent_pos.shape[-1]
+        return WorldState(
+            agent_pos=agent_pos,
+            agent_vel=torch.zeros_like(agent_pos),
+            landmark_pos=landmark_pos,
+            comm=torch.zeros((self.spec.num_agents, self.spec.dim_c, n), dtype=self.dtype, device=self.device),
+            goal=goal,
+            key=key,
+        )
+
+    # ---- step ----------------------------------------------------------------------------------------------
+
+    def step(self, actions: dict[str, Tensor] | Tensor) -> Step:
+        """Apply one action per agent in every world: a dict agent -> (B, act_dim), or a stacked (B, N, act_dim)."""
+        if self.state is None:
+            raise RuntimeError("call reset() before step()")
+        if self.t >= self.max_cycles:
+            raise RuntimeError(f"the episode ended after {self.max_cycles} steps; call reset()")
+        state, obs, rewards, finite = self._transition(self.state, self.entity_major_actions(actions))
+        if not bool(finite.all()):  # checked on the result so the hot path has a single sync; state is kept
+            raise ValueError(f"action of {self.agents[int((~finite).nonzero()[0])]} contains NaN or infinity")
+        self.state = state
+        self.t += 1
+        terminated = torch.zeros(self.num_envs, dtype=torch.bool, device=self.device)
+        truncated = torch.full_like(terminated, self.t >= self.max_cycles)
+        return Step(dict(zip(self.agents, obs, strict=True)), dict(zip(self.agents, rewards, strict=True)),
+                    terminated, truncated)
+
+    def transition(self, state: WorldState,
+                   actions: Tensor) -> tuple[WorldState, tuple[Tensor, ...], Tensor, Tensor]:
+        """The pure step: (state, actions (N, act_dim, B)) -> (next state, observations (B, obs_dim) per agent,
+        rewards (N, B), whether each agent's actions were all finite (N,)). `compile=True` compiles this."""
+        finite = torch.isfinite(actions).flatten(1).all(1)
+        if self.profile.clip_actions:  # mpe2's ClipOutOfBoundsWrapper
+            actions = actions.clamp(0.0, 1.0)
+        agent_pos, agent_vel = self.physics.step(state.agent_pos, state.agent_vel, state.landmark_pos, actions)
+        comm = actions[:, -self.spec.dim_c:].contiguous() if self.spec.dim_c else state.comm
+        state = state._replace(agent_pos=agent_pos, agent_vel=agent_vel, comm=comm)
+        return state, self.observe(state), self.rules.reward(state), finite
+
+    def observe(self, state: WorldState) -> tuple[Tensor, ...]:
+        """Observations (B, obs_dim) per agent, in agent order, as contiguous tensors."""
+        return tuple(obs.T.contiguous() for obs in self.rules.observe(state))
+
+    def entity_major_actions(self, actions: dict[str, Tensor] | Tensor) -> Tensor:
+        """Check actions' agents, shapes, dtype and device (ValueError naming the agent) and lay them out as
+        (N, act_dim, B). Non-finite values are caught by `step`."""
+        shape = (self.num_envs, self.spec.act_dim)
+        if isinstance(actions, Tensor):
+            expected = (self.num_envs, self.spec.num_agents, self.spec.act_dim)
+            if tuple(actions.shape) != expected:
+                raise ValueError(f"stacked actions must have shape (num_envs, agents, act_dim) = {expected}, "
+                                 f"got {tuple(actions.shape)}")
+            self._check_tensor("stacked actions", actions)
+            laid_out = actions.permute(1, 2, 0)
+        elif isinstance(actions, dict):
+            unknown = set(actions) - set(self.agents)
+            if unknown:
+                raise ValueError(f"actions for unknown agents {sorted(unknown)}; agents are {self.agents}")
+            for agent in self.agents:
+                if agent not in actions:
+                    raise ValueError(f"no action for agent {agent}")
+                action = actions[agent]
+                if not isinstance(action, Tensor):
+                    raise ValueError(f"action of {agent} must be a torch.Tensor, got {type(action).__name__}")
+                if tuple(action.shape) != shape:
+                    raise ValueError(f"action of {agent} has shape {tuple(action.shape)}, expected {shape}")
+                self._check_tensor(f"action of {agent}", action)
+            laid_out = torch.stack([actions[agent].T for agent in self.agents])
+        else:
+            raise TypeError(f"actions must be a dict agent -> tensor or a stacked tensor, got "
+                            f"{type(actions).__name__}")
+        return laid_out
+
+    def _check_tensor(self, what: str, action: Tensor) -> None:
+        if action.dtype != self.dtype:
+            raise ValueError(f"{what} has dtype {action.dtype}, expected {self.dtype}")
+        if action.device != self.device:
+            raise ValueError(f"{what} is on {action.device}, expected {self.device}")
+
+    def team_reward(self, rewards: dict[str, Tensor]) -> Tensor:
+        """The normal team's reward (B,): the mean over its members (who all get the same reward anyway)."""
+        return torch.stack([rewards[agent] for agent in self.normal_team]).mean(0)
+
+
+def make(scenario: str, num_envs: int = 1, profile: str | Profile = "mpe2", dtype: torch.dtype = torch.float32,
+         device: str | torch.device = "cpu", seed: int | None = None, compile: bool = False) -> BatchedEnv:
+    """A batched env of a scenario (canonical name or mpe2 id); see `BatchedEnv`."""
+    return BatchedEnv(scenario, num_envs, profile=profile, dtype=dtype, device=device, seed=seed, compile=compile)
+
+
+def to_pettingzoo(scenario: str, profile: str | Profile = "mpe2", seed: int | None = None,
+                  device: str | torch.device = "cpu"):
+    """A single-env PettingZoo ParallelEnv view of the batched engine, in float64 like mpe2's worlds."""
+    from arena.envs.pettingzoo_view import PettingZooView
+
+    return PettingZooView(make(scenario, 1, profile=profile, dtype=torch.float64, device=device, seed=seed))
+
+
+__all__ = ["MAX_CYCLES", "BatchedEnv", "Step", "make", "to_pettingzoo"]

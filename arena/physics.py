@@ -1,0 +1,108 @@
+"""Particle-world physics on batched state arrays.
+
+The world is plain tensors laid out entity-major and batch-last: agent positions and velocities ``(N, 2, B)``
+and landmark positions ``(L, 2, B)`` (no landmark in the four scenarios ever moves). Batch-last keeps every
+elementwise operation a long contiguous loop over worlds, which is what vectorises on a CPU. One step is a
+function of (state, actions) with no Python loop over worlds, agents or entity pairs: contacts are evaluated for
+every colliding pair at once and scattered back onto the agents with one incidence-matrix product.
+Constants are mpe2's ``World`` defaults, identical in the 2018 MPE.
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor
+from torch.nn import functional
+
+from arena.profiles import Profile
+
+DT = 0.1
+DAMPING = 0.25
+CONTACT_FORCE = 1e2
+CONTACT_MARGIN = 1e-3
+DEFAULT_ACCEL = 5.0  # mpe2 `_set_action` sensitivity when an agent's accel is unset
+
+
+@dataclass(frozen=True)
+class Bodies:
+    """Physical properties of a scenario's entities, agents in mpe2 order, then landmarks."""
+
+    agent_size: tuple[float, ...]
+    landmark_size: tuple[float, ...]
+    agent_collide: tuple[bool, ...]
+    landmark_collide: tuple[bool, ...]
+    movable: bool  # all agents move (tag, push, deception) or none does (crypto)
+    accel: tuple[float, ...] = ()  # per agent; () means DEFAULT_ACCEL for all
+    max_speed: tuple[float | None, ...] = ()  # per agent; () means no limit for any
+
+
+class Physics:
+    """Batched contact forces and integration for one scenario, on one dtype and device."""
+
+    def __init__(self, bodies: Bodies, profile: Profile, dtype: torch.dtype, device: torch.device) -> None:
+        self.movable = bodies.movable
+        self.position_first = profile.position_first
+        self.action_sign = profile.action_sign
+        num_agents = len(bodies.agent_size)
+        sizes = bodies.agent_size + bodies.landmark_size
+        collide = bodies.agent_collide + bodies.landmark_collide
+        # mpe2 visits each unordered pair once; one matters when both collide and one is an agent
+        pairs = [(a, b) for a, b in itertools.combinations(range(len(sizes)), 2)
+                 if collide[a] and collide[b] and a < num_agents]
+        self.has_contacts = bool(pairs)
+        if pairs:
+            first, second = zip(*pairs, strict=True)
+            self.pair_first = torch.tensor(first, device=device)
+            self.pair_second = torch.tensor(second, device=device)
+            self.pair_min_dist = torch.tensor([[sizes[a] + sizes[b]] for a, b in pairs], dtype=dtype, device=device)
+            # incidence[n, p] = +1 / -1 when agent n is the first / second entity of pair p (mpe2: +f on a, -f on b)
+            incidence = torch.zeros(num_agents, len(pairs), dtype=dtype)
+            for p, (a, b) in enumerate(pairs):
+                incidence[a, p] = 1.0
+                if b < num_agents:
+                    incidence[b, p] = -1.0
+            self.incidence = incidence.to(device)
+        accel = bodies.accel or (DEFAULT_ACCEL,) * num_agents
+        self.accel = torch.tensor(accel, dtype=dtype, device=device)[:, None, None]
+        limits = bodies.max_speed or (None,) * num_agents
+        self.has_speed_limit = any(limit is not None for limit in limits)
+        self.max_speed = torch.tensor([torch.inf if s is None else s for s in limits], dtype=dtype,
+                                      device=device)[:, None, None]
+
+    def movement(self, actions: Tensor) -> Tensor:
+        """Movement force u (N, 2, B) from Box(0, 1, (5,)) actions (N, 5, B): [a2 - a1, a4 - a3] * accel."""
+        u = actions[:, 2:5:2] - actions[:, 1:4:2]
+        if self.action_sign < 0:
+            u = -u
+        return u * self.accel
+
+    def contact_forces(self, agent_pos: Tensor, landmark_pos: Tensor) -> Tensor:
+        """Sum of soft contact forces on each agent (N, 2, B): mpe2's `get_collision_force` for every pair."""
+        entities = torch.cat((agent_pos, landmark_pos), dim=0)
+        delta = entities[self.pair_first] - entities[self.pair_second]  # (P, 2, B)
+        dist = delta.square().sum(1).sqrt()
+        # penetration = logaddexp(0, -(dist - dist_min) / k) * k, i.e. a softplus with sharpness 1/k
+        penetration = functional.softplus(-(dist - self.pair_min_dist) / CONTACT_MARGIN) * CONTACT_MARGIN
+        force = CONTACT_FORCE * delta / dist[:, None] * penetration[:, None]
+        return (self.incidence @ force.flatten(1)).view_as(agent_pos)
+
+    def step(self, agent_pos: Tensor, agent_vel: Tensor, landmark_pos: Tensor,
+             actions: Tensor) -> tuple[Tensor, Tensor]:
+        """Advance positions and velocities by one dt under the movement actions (N, 5, B)."""
+        if not self.movable:
+            return agent_pos, agent_vel
+        force = self.movement(actions)
+        if self.has_contacts:
+            force = force + self.contact_forces(agent_pos, landmark_pos)
+        if self.position_first:  # mpe2: move with the old velocity
+            agent_pos = agent_pos + agent_vel * DT
+        agent_vel = agent_vel * (1 - DAMPING) + force * DT  # mass is 1
+        if self.has_speed_limit:
+            speed = agent_vel.square().sum(1, keepdim=True).sqrt()
+            agent_vel = torch.where(speed > self.max_speed, agent_vel / speed * self.max_speed, agent_vel)
+        if not self.position_first:  # 2018 MPE: move with the new velocity
+            agent_pos = agent_pos + agent_vel * DT
+        return agent_pos, agent_vel

@@ -1,0 +1,48 @@
+"""World profiles: which MPE the batched engine reproduces.
+
+``mpe2`` is the maintained MPE (Farama's mpe2 1.1.x, PettingZoo wrappers included); ``mpe-2018`` is OpenAI's
+2018 multi-agent particle environment that the M3DDPG paper ran on. They differ in exactly these places
+(see ``shared/reference/ORIGINALS.md``):
+
+1. integration order: mpe2 moves positions with the *old* velocity, then updates the velocity; the 2018 world
+   updates the velocity first and moves with the new one (semi-implicit Euler);
+2. the movement action's sign: mpe2 ``u = [a2 - a1, a4 - a3]``, 2018 ``u = [a1 - a2, a3 - a4]``;
+3. physical deception: the adversary's reward is minus the Euclidean distance to the goal in mpe2 and minus the
+   squared distance in 2018;
+4. action clipping, which is not part of either world but of how actions reach it: mpe2's PettingZoo envs wrap
+   the world in ``ClipOutOfBoundsWrapper`` (actions clipped to the Box [0, 1]); the 2018 environment passed
+   actions through unchanged. Policies that emit softmax vectors never notice the difference.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class Profile:
+    name: str
+    position_first: bool  # True: p += v dt with the old v, then v update (mpe2); False: v first (2018)
+    action_sign: float  # +1: u = a[2] - a[1] (mpe2); -1: u = a[1] - a[2] (2018)
+    squared_deception_adversary: bool  # physical deception adversary reward: -d^2 (2018) instead of -d
+    clip_actions: bool  # clip actions to [0, 1] as mpe2's ClipOutOfBoundsWrapper does
+
+    def __str__(self) -> str:
+        return self.name
+
+
+PROFILES: dict[str, Profile] = {
+    "mpe2": Profile("mpe2", position_first=True, action_sign=1.0, squared_deception_adversary=False,
+                    clip_actions=True),
+    "mpe-2018": Profile("mpe-2018", position_first=False, action_sign=-1.0, squared_deception_adversary=True,
+                        clip_actions=False),
+}
+
+
+def get_profile(name: str | Profile) -> Profile:
+    if isinstance(name, Profile):
+        return name
+    try:
+        return PROFILES[name]
+    except KeyError:
+        raise ValueError(f"unknown profile {name!r}; valid profiles: {', '.join(PROFILES)}") from None
