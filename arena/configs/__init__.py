@@ -11,7 +11,7 @@ from __future__ import annotations
 import hashlib
 import json
 from dataclasses import dataclass
-from functools import cache
+from functools import cache, cached_property
 from importlib import resources
 from pathlib import Path
 
@@ -88,7 +88,7 @@ class ConfigSet:
     def __repr__(self) -> str:
         return f"ConfigSet({self.scenario!r}, n={len(self)}, sha256={self.sha256[:12]}...)"
 
-    @property
+    @cached_property
     def sha256(self) -> str:
         """Hash of the scenario name and every field's dtype, shape and little-endian bytes."""
         digest = hashlib.sha256(self.scenario.encode())
@@ -130,10 +130,13 @@ def read(path: Path, scenario: str) -> ConfigSet:
     return ConfigSet(scenario, **fields)
 
 
-@cache
 def load(name: str) -> ConfigSet:
     """The fixed 2500 configurations of a scenario (canonical name or mpe2 id), checked against its sha256."""
-    scenario = canonical_name(name)
+    return _load(canonical_name(name))
+
+
+@cache
+def _load(scenario: str) -> ConfigSet:
     entry = manifest().get(scenario)
     if entry is None:
         raise ConfigSetError(f"the configuration manifest has no entry for {scenario}")

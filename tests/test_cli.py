@@ -1,0 +1,63 @@
+"""The `arena` command driven as a user drives it."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+from typer.testing import CliRunner
+
+from arena.cli import app
+
+runner = CliRunner()
+
+
+def test_envs_lists_scenarios_roles_and_sizes() -> None:
+    result = runner.invoke(app, ["envs"])
+    assert result.exit_code == 0, result.output
+    for text in ("covert-communication", "keep-away", "physical-deception", "predator-prey", "simple_tag_v3"):
+        assert text in result.output
+    prey_row = next(line for line in result.output.splitlines() if "agent_0" in line and "14" in line)
+    assert "adversary" in prey_row  # predator-prey's prey is the paper's adversary
+
+
+def test_configs_verify_passes_on_the_shipped_sets() -> None:
+    result = runner.invoke(app, ["configs", "verify", "--envs", "keep-away,simple_crypto"])
+    assert result.exit_code == 0, result.output
+    assert "MISMATCH" not in result.output
+    for name in ("keep-away", "covert-communication"):
+        row = next(line for line in result.output.splitlines() if name in line)
+        assert row.count(" ok ") == 2  # the shipped file and the regeneration from mpe2
+
+
+def test_configs_verify_reports_a_mismatch(monkeypatch) -> None:  # noqa: ANN001
+    import arena.configs as configs_module
+
+    entries = configs_module.manifest()
+    entries["keep-away"]["sha256"] = "0" * 64
+    monkeypatch.setattr(configs_module, "manifest", lambda: entries)
+    result = runner.invoke(app, ["configs", "verify", "--envs", "keep-away"])
+    assert result.exit_code == 1
+    assert "MISMATCH" in result.output
+
+
+def test_unknown_scenario_is_one_line_without_traceback() -> None:
+    completed = subprocess.run([sys.executable, "-m", "arena.cli", "configs", "verify", "--envs", "simple_spread"],
+                               capture_output=True, text=True, timeout=120)
+    assert completed.returncode == 1
+    assert completed.stderr.strip().count("\n") == 0
+    assert "unknown scenario 'simple_spread'" in completed.stderr and "predator-prey" in completed.stderr
+    assert "Traceback" not in completed.stderr + completed.stdout
+
+
+def test_console_script_is_installed() -> None:
+    completed = subprocess.run(["arena", "--help"], capture_output=True, text=True, timeout=120)
+    assert completed.returncode == 0 and "configs" in completed.stdout
+
+
+def test_importing_the_engine_stays_light() -> None:
+    code = ("import sys, arena.envs, arena.configs; "
+            "heavy = [m for m in ('mpe2', 'pygame', 'pettingzoo', 'matplotlib', 'pandas', 'typer') if m in sys.modules]; "
+            "print(heavy)")
+    completed = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert completed.stdout.strip() == "[]", completed.stdout + completed.stderr

@@ -1,0 +1,81 @@
+"""The batched engine against mpe2 itself: whole 25-step rollouts from the fixed configurations, never
+re-synchronised, observations and rewards equal to 1e-6 in float64."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from arena.configs import load
+from arena.configs.reference import mpe2_env
+from arena.envs import make
+from arena.scenarios import NAMES, get
+from tests.mpe2_rollout import engine_rollout, make_actions, rollout
+
+NUM_CONFIGS = 200
+STEPS = 25
+KINDS = ("zeros", "ones", "corners", "uniform", "out-of-box")
+
+
+@pytest.mark.parametrize("kind", KINDS)
+@pytest.mark.parametrize("name", NAMES)
+def test_rollout_matches_mpe2(name: str, kind: str) -> None:
+    spec = get(name)
+    configs = load(name)[:NUM_CONFIGS]
+    actions = make_actions(kind, NUM_CONFIGS, STEPS, spec.num_agents, spec.act_dim, seed=NAMES.index(name))
+    ref_obs, ref_rewards, ref_public = rollout(mpe2_env(name), configs, actions)
+    env = make(name, NUM_CONFIGS, dtype=torch.float64)
+    obs, rewards = engine_rollout(env, configs, actions)
+    for k, agent in enumerate(spec.agents):
+        np.testing.assert_allclose(obs[k], ref_obs[k], rtol=0, atol=1e-6, err_msg=f"{name} {agent} observations")
+        # what mpe2 hands out is the float32 rounding of the same numbers
+        np.testing.assert_allclose(obs[k].astype(np.float32), ref_public[k], rtol=0, atol=1e-6)
+    np.testing.assert_allclose(rewards, ref_rewards, rtol=0, atol=1e-6, err_msg=f"{name} rewards")
+
+
+def test_rollouts_are_not_trivial() -> None:
+    """The differential test would be hollow if nothing moved or nothing was rewarded: check that it exercises
+    contacts, catches, the boundary penalty, speed limits and the crypto zero-message rule."""
+    configs = load("predator-prey")[:NUM_CONFIGS]
+    actions = make_actions("corners", NUM_CONFIGS, STEPS, 4, 5, seed=NAMES.index("predator-prey"))
+    env = make("predator-prey", NUM_CONFIGS, dtype=torch.float64)
+    _, rewards = engine_rollout(env, configs, actions)
+    assert (rewards[..., 0] >= 10).any(), "no predator ever caught the prey"
+    assert ((rewards[..., 3] % 10) != 0).any(), "the prey never met the boundary penalty"
+    env.reset(configs)
+    for t in range(STEPS):
+        env.step(torch.as_tensor(actions[:, t]))
+    speed = env.state.agent_vel.square().sum(1).sqrt()
+    assert torch.isclose(speed[:3], torch.tensor(1.0, dtype=torch.float64)).any(), "no predator at its speed limit"
+    crypto = make("covert-communication", 1, dtype=torch.float64)
+    crypto.reset(load("covert-communication")[:1])
+    silent_eve = torch.tensor([[[0.0] * 4, [1.0, 0, 0, 0], [0, 1.0, 0, 0]]], dtype=torch.float64)
+    reward = crypto.step(silent_eve).rewards
+    assert reward["eve_0"].item() == 0.0  # Eve's all-zero message is not scored
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_float32_tracks_float64(name: str) -> None:
+    spec = get(name)
+    configs = load(name)[:NUM_CONFIGS]
+    actions = make_actions("uniform", NUM_CONFIGS, STEPS, spec.num_agents, spec.act_dim)
+    obs64, rewards64 = engine_rollout(make(name, NUM_CONFIGS, dtype=torch.float64), configs, actions)
+    obs32, rewards32 = engine_rollout(make(name, NUM_CONFIGS, dtype=torch.float32), configs, actions)
+    for a, b in zip(obs32, obs64, strict=True):
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-3)
+    np.testing.assert_allclose(rewards32, rewards64, rtol=0, atol=1e-3)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_compiled_step_equals_eager(name: str) -> None:
+    spec = get(name)
+    n = 64
+    configs = load(name)[:n]
+    actions = make_actions("corners", n, STEPS, spec.num_agents, spec.act_dim)
+    eager_obs, eager_rewards = engine_rollout(make(name, n, dtype=torch.float64), configs, actions)
+    compiled_obs, compiled_rewards = engine_rollout(make(name, n, dtype=torch.float64, compile=True), configs,
+                                                    actions)
+    for a, b in zip(compiled_obs, eager_obs, strict=True):
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(compiled_rewards, eager_rewards, rtol=0, atol=1e-9)

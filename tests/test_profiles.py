@@ -1,0 +1,98 @@
+"""The mpe-2018 profile against mpe2 patched into the 2018 MPE, and each of its differences shown to matter.
+
+The patches below are the 2018 world as ORIGINALS.md describes it: velocity updated before position, the
+movement sign flipped, the physical-deception adversary rewarded with minus the squared distance, and actions
+passed through without mpe2's clipping wrapper.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+from mpe2._mpe_utils import core, simple_env
+from mpe2.simple_adversary import simple_adversary
+from pettingzoo.utils.wrappers import BaseWrapper, ClipOutOfBoundsWrapper
+
+from arena.configs import load
+from arena.configs.reference import mpe2_env
+from arena.envs import make
+from arena.profiles import PROFILES, get_profile
+from arena.scenarios import NAMES, get
+from tests.mpe2_rollout import engine_rollout, make_actions, rollout
+
+NUM_CONFIGS = 200
+MOVING = [name for name in NAMES if get(name).bodies.movable]
+
+
+def integrate_2018(world: core.World, p_force: list) -> None:
+    for i, entity in enumerate(world.entities):
+        if not entity.movable:
+            continue
+        entity.state.p_vel = entity.state.p_vel * (1 - world.damping)
+        if p_force[i] is not None:
+            entity.state.p_vel += (p_force[i] / entity.mass) * world.dt
+        if entity.max_speed is not None:
+            speed = np.sqrt(np.square(entity.state.p_vel[0]) + np.square(entity.state.p_vel[1]))
+            if speed > entity.max_speed:
+                entity.state.p_vel = entity.state.p_vel / speed * entity.max_speed
+        entity.state.p_pos += entity.state.p_vel * world.dt
+
+
+@pytest.fixture
+def mpe_2018(monkeypatch: pytest.MonkeyPatch) -> None:
+    set_action = simple_env.SimpleEnv._set_action
+
+    def set_action_2018(self, action, agent, action_space, time=None) -> None:  # noqa: ANN001
+        set_action(self, action, agent, action_space, time)
+        if agent.movable:
+            agent.action.u = -agent.action.u  # u = [a1 - a2, a3 - a4] * accel
+
+    def squared_adversary_reward(self, agent, world) -> float:  # noqa: ANN001
+        return -np.sum(np.square(agent.state.p_pos - agent.goal_a.state.p_pos))
+
+    monkeypatch.setattr(core.World, "integrate_state", integrate_2018)
+    monkeypatch.setattr(simple_env.SimpleEnv, "_set_action", set_action_2018)
+    monkeypatch.setattr(simple_adversary.Scenario, "adversary_reward", squared_adversary_reward)
+    monkeypatch.setattr(ClipOutOfBoundsWrapper, "step", BaseWrapper.step)
+
+
+def compare(name: str, profile, kind: str, n: int = NUM_CONFIGS) -> tuple[float, float]:  # noqa: ANN001
+    """Largest observation and reward differences between the engine and the patched mpe2 over n rollouts."""
+    spec = get(name)
+    configs = load(name)[:n]
+    actions = make_actions(kind, n, 25, spec.num_agents, spec.act_dim, seed=7)
+    ref_obs, ref_rewards, _ = rollout(mpe2_env(name), configs, actions)
+    obs, rewards = engine_rollout(make(name, n, profile=profile, dtype=torch.float64), configs, actions)
+    obs_error = max(np.abs(a - b).max() for a, b in zip(obs, ref_obs, strict=True))
+    return float(obs_error), float(np.abs(rewards - ref_rewards).max())
+
+
+@pytest.mark.parametrize("kind", ["uniform", "out-of-box"])
+@pytest.mark.parametrize("name", NAMES)
+def test_mpe_2018_profile_matches_the_2018_world(mpe_2018: None, name: str, kind: str) -> None:
+    obs_error, reward_error = compare(name, "mpe-2018", kind)
+    assert obs_error < 1e-6 and reward_error < 1e-6
+
+
+@pytest.mark.parametrize(("field", "names", "kind"), [
+    ("position_first", MOVING, "uniform"),
+    ("action_sign", MOVING, "uniform"),
+    ("squared_deception_adversary", ["physical-deception"], "uniform"),
+    ("clip_actions", NAMES, "out-of-box"),
+])
+def test_each_2018_difference_matters(mpe_2018: None, field: str, names: list[str], kind: str) -> None:
+    """Undo one difference and the 2018 world is no longer reproduced."""
+    profile = dataclasses.replace(PROFILES["mpe-2018"], **{field: getattr(PROFILES["mpe2"], field)})
+    for name in names:
+        obs_error, reward_error = compare(name, profile, kind, n=20)
+        assert max(obs_error, reward_error) > 1e-3, f"{field} made no difference on {name}"
+
+
+def test_profiles_by_name() -> None:
+    assert get_profile("mpe2") is PROFILES["mpe2"]
+    with pytest.raises(ValueError, match="mpe-2018"):
+        get_profile("mpe-2017")
+    assert make("keep-away", profile="mpe-2018").profile.name == "mpe-2018"
