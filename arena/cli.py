@@ -3,16 +3,20 @@ the package's lower layers never import the upper ones."""
 
 from __future__ import annotations
 
-from typing import Annotated, NoReturn
+from typing import TYPE_CHECKING, Annotated, NoReturn
 
 import typer
+
+if TYPE_CHECKING:
+    from rich.console import Console
 
 app = typer.Typer(no_args_is_help=True, add_completion=False, pretty_exceptions_enable=False,
                   help="Robustness evaluation and tournaments for multi-agent RL on the particle worlds (M3DDPG).")
 configs_app = typer.Typer(no_args_is_help=True, help="The fixed 2500-configuration evaluation sets.")
 app.add_typer(configs_app, name="configs")
 
-EnvsOption = Annotated[str, typer.Option("--envs", help="'all' or a comma-separated list of scenario names or mpe2 ids.")]
+EnvsOption = Annotated[
+    str, typer.Option("--envs", help="'all' or a comma-separated list of scenario names or mpe2 ids.")]
 
 
 def fail(message: str) -> NoReturn:
@@ -21,7 +25,7 @@ def fail(message: str) -> NoReturn:
     raise typer.Exit(1)
 
 
-def console():  # noqa: ANN201 (rich is imported lazily)
+def console() -> Console:
     """A rich console that does not squeeze tables when output goes to a pipe or a CI log."""
     from rich.console import Console
 

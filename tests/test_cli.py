@@ -30,7 +30,7 @@ def test_configs_verify_passes_on_the_shipped_sets() -> None:
         assert row.count(" ok ") == 2  # the shipped file and the regeneration from mpe2
 
 
-def test_configs_verify_reports_a_mismatch(monkeypatch) -> None:  # noqa: ANN001
+def test_configs_verify_reports_a_mismatch(monkeypatch) -> None:
     import arena.configs as configs_module
 
     entries = configs_module.manifest()
@@ -56,8 +56,7 @@ def test_console_script_is_installed() -> None:
 
 
 def test_importing_the_engine_stays_light() -> None:
-    code = ("import sys, arena.envs, arena.configs; "
-            "heavy = [m for m in ('mpe2', 'pygame', 'pettingzoo', 'matplotlib', 'pandas', 'typer') if m in sys.modules]; "
-            "print(heavy)")
+    heavy = ("mpe2", "pygame", "pettingzoo", "matplotlib", "pandas", "typer")
+    code = f"import sys, arena.envs, arena.configs; print([m for m in {heavy!r} if m in sys.modules])"
     completed = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert completed.stdout.strip() == "[]", completed.stdout + completed.stderr

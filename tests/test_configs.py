@@ -107,7 +107,7 @@ def test_malformed_sets_are_refused() -> None:
         ConfigSet("simple_spread", **fields)
 
 
-def test_bad_files_are_refused(tmp_path, monkeypatch: pytest.MonkeyPatch) -> None:  # noqa: ANN001
+def test_bad_files_are_refused(tmp_path, monkeypatch: pytest.MonkeyPatch) -> None:
     path = tmp_path / "pickled.npz"
     np.savez(path, agent_pos=np.array([object()]), landmark_pos=np.zeros(1), goal=np.zeros(1), key=np.zeros(1),
              index=np.zeros(1))

@@ -24,7 +24,7 @@ def test_view_follows_mpe2(name: str) -> None:
     rng = np.random.default_rng(0)
     obs, _ = view.reset(options={"configs": configs[42]})
     expected = impose(reference, configs, 42)
-    for step in range(25):
+    for _ in range(25):
         for agent in view.possible_agents:
             assert obs[agent].dtype == np.float32
             np.testing.assert_allclose(obs[agent], expected[agent], atol=1e-6)

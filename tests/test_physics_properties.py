@@ -26,12 +26,12 @@ unit = st.floats(0.0, 1.0, allow_nan=False, width=64)
 @given(data=st.data())
 def test_one_step_from_any_state(name: str, data: st.DataObject) -> None:
     spec = get(name)
-    n, l = spec.num_agents, spec.num_landmarks
+    n, num_landmarks = spec.num_agents, spec.num_landmarks
     agent_pos = data.draw(arrays(np.float64, (n, 2), elements=coordinates))
     if data.draw(st.booleans()):  # pile two bodies almost on top of each other: deep penetration
         agent_pos[1] = agent_pos[0] + data.draw(arrays(np.float64, 2, elements=st.floats(-0.02, 0.02)))
     agent_vel = data.draw(arrays(np.float64, (n, 2), elements=velocities))
-    landmark_pos = data.draw(arrays(np.float64, (l, 2), elements=coordinates))
+    landmark_pos = data.draw(arrays(np.float64, (num_landmarks, 2), elements=coordinates))
     actions = data.draw(arrays(np.float64, (n, spec.act_dim), elements=unit))
     entities = np.concatenate((agent_pos, landmark_pos))
     gaps = np.linalg.norm(entities[:, None] - entities[None], axis=-1) + np.eye(len(entities))

@@ -45,12 +45,12 @@ def integrate_2018(world: core.World, p_force: list) -> None:
 def mpe_2018(monkeypatch: pytest.MonkeyPatch) -> None:
     set_action = simple_env.SimpleEnv._set_action
 
-    def set_action_2018(self, action, agent, action_space, time=None) -> None:  # noqa: ANN001
+    def set_action_2018(self, action, agent, action_space, time=None) -> None:
         set_action(self, action, agent, action_space, time)
         if agent.movable:
             agent.action.u = -agent.action.u  # u = [a1 - a2, a3 - a4] * accel
 
-    def squared_adversary_reward(self, agent, world) -> float:  # noqa: ANN001
+    def squared_adversary_reward(self, agent, world) -> float:
         return -np.sum(np.square(agent.state.p_pos - agent.goal_a.state.p_pos))
 
     monkeypatch.setattr(core.World, "integrate_state", integrate_2018)
@@ -59,7 +59,7 @@ def mpe_2018(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(ClipOutOfBoundsWrapper, "step", BaseWrapper.step)
 
 
-def compare(name: str, profile, kind: str, n: int = NUM_CONFIGS) -> tuple[float, float]:  # noqa: ANN001
+def compare(name: str, profile, kind: str, n: int = NUM_CONFIGS) -> tuple[float, float]:
     """Largest observation and reward differences between the engine and the patched mpe2 over n rollouts."""
     spec = get(name)
     configs = load(name)[:n]

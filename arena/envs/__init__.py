@@ -23,6 +23,7 @@ from arena.scenarios import RULES, ScenarioSpec, WorldState, canonical_name
 
 if TYPE_CHECKING:
     from arena.configs import ConfigSet
+    from arena.envs.pettingzoo_view import PettingZooView
 
 MAX_CYCLES = 25
 
@@ -60,7 +61,8 @@ class BatchedEnv:
         self.rules = rules(self.profile, dtype, self.device)
         self.physics = Physics(self.spec.bodies, self.profile, dtype, self.device)
         self.generator = torch.Generator(device=self.device)
-        self.generator.manual_seed(seed if seed is not None else torch.seed())
+        # unseeded envs take their seed from torch's global generator, so torch.manual_seed makes them repeatable
+        self.generator.manual_seed(seed if seed is not None else int(torch.randint(2**62, (1,)).item()))
         self.agents: list[str] = list(self.spec.agents)
         self.obs_dims: dict[str, int] = dict(zip(self.agents, self.spec.obs_dims, strict=True))
         self.act_dims: dict[str, int] = dict.fromkeys(self.agents, self.spec.act_dim)
@@ -225,7 +227,7 @@ def make(scenario: str, num_envs: int = 1, profile: str | Profile = "mpe2", dtyp
 
 
 def to_pettingzoo(scenario: str, profile: str | Profile = "mpe2", seed: int | None = None,
-                  device: str | torch.device = "cpu"):
+                  device: str | torch.device = "cpu") -> PettingZooView:
     """A single-env PettingZoo ParallelEnv view of the batched engine, in float64 like mpe2's worlds."""
     from arena.envs.pettingzoo_view import PettingZooView
 

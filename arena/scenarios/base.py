@@ -57,9 +57,6 @@ class ScenarioSpec:
     def role(self, agent: str) -> str:
         return "normal" if agent in self.normal_team else "adversary"
 
-    def indices(self, team: tuple[str, ...]) -> list[int]:
-        return [self.agents.index(agent) for agent in team]
-
 
 class Rules(ABC):
     """A scenario's observations and rewards as batched tensor functions of the world state."""

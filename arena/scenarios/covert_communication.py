@@ -11,6 +11,7 @@ import torch
 from torch import Tensor
 
 from arena.physics import Bodies
+from arena.profiles import Profile
 from arena.scenarios.base import Rules, ScenarioSpec, WorldState
 
 EVE, BOB, ALICE = 0, 1, 2
@@ -49,8 +50,8 @@ def squared_error_if_sent(message: Tensor, target: Tensor) -> Tensor:
 class CovertCommunicationRules(Rules):
     spec = SPEC
 
-    def __init__(self, *args, **kwargs) -> None:
-        super().__init__(*args, **kwargs)
+    def __init__(self, profile: Profile, dtype: torch.dtype, device: torch.device) -> None:
+        super().__init__(profile, dtype, device)
         self.colours = torch.eye(DIM_C, dtype=self.dtype, device=self.device)  # column i: landmark i's colour
 
     def observe(self, state: WorldState) -> tuple[Tensor, ...]:

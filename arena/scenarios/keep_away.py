@@ -12,6 +12,7 @@ import torch
 from torch import Tensor
 
 from arena.physics import Bodies
+from arena.profiles import Profile
 from arena.scenarios.base import Rules, ScenarioSpec, WorldState, distance, take
 
 SPEC = ScenarioSpec(
@@ -57,8 +58,8 @@ def good_agent_colours() -> np.ndarray:
 class KeepAwayRules(Rules):
     spec = SPEC
 
-    def __init__(self, *args, **kwargs) -> None:
-        super().__init__(*args, **kwargs)
+    def __init__(self, profile: Profile, dtype: torch.dtype, device: torch.device) -> None:
+        super().__init__(profile, dtype, device)
         self.landmark_colours = self.constant(landmark_colours().reshape(-1, 1))  # (6, 1)
         self.agent_colours = self.constant(good_agent_colours().T)  # (3, goal)
 
