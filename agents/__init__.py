@@ -1,0 +1,1 @@
+"""Learners, policies and checkpoints: MADDPG, M3DDPG (MAAL) and DDPG on the batched particle worlds."""
