@@ -9,6 +9,7 @@ file and the mismatch.
 from __future__ import annotations
 
 import hashlib
+import itertools
 import json
 import os
 import tempfile
@@ -178,7 +179,7 @@ def load_checkpoint(path: str | Path) -> Checkpoint:
     expected = {}
     for agent in agents:
         sizes = (agent.obs_dim, *hidden, agent.act_dim)
-        for layer, (fan_in, fan_out) in enumerate(zip(sizes[:-1], sizes[1:], strict=True)):
+        for layer, (fan_in, fan_out) in enumerate(itertools.pairwise(sizes)):
             expected[f"actor.{agent.name}.{layer}.weight"] = (fan_in, fan_out)
             expected[f"actor.{agent.name}.{layer}.bias"] = (fan_out,)
     missing, extra = set(expected) - set(tensors), set(tensors) - set(expected)

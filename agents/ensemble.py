@@ -9,6 +9,7 @@ zero-padded inputs, and the weights on those zeros never receive a gradient.
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import torch
@@ -25,7 +26,7 @@ class EnsembleMLP(nn.Module):
         sizes = (in_features, *hidden, out_features)
         self.weights = nn.ParameterList()
         self.biases = nn.ParameterList()
-        for layer, (fan_in_layer, fan_out) in enumerate(zip(sizes[:-1], sizes[1:], strict=True)):
+        for layer, (fan_in_layer, fan_out) in enumerate(itertools.pairwise(sizes)):
             weight = torch.empty(members, fan_in_layer, fan_out, dtype=dtype)
             # Glorot-uniform weights and zero biases, the initialisation of the original TF code's layers; the
             # first layer uses each member's true input width, so padded members start as unpadded ones would

@@ -3,6 +3,7 @@ the package's lower layers never import the upper ones."""
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, NoReturn
 
 import typer
@@ -105,8 +106,173 @@ def configs_build(envs: EnvsOption = "all") -> None:
         typer.echo(f"{name}: {entry['count']} configurations, sha256 {entry['sha256']}")
 
 
+def writable_directory(out: Path) -> Path:
+    """`out` as a directory we can write, or a one-line failure that says why."""
+    if out.exists() and not out.is_dir():
+        fail(f"--out {out} is a file, not a directory")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / ".arena-write-test"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as error:
+        fail(f"cannot write to --out {out}: {error.strerror or error}")
+    return out
+
+
+def parse_ints(text: str, what: str) -> list[int]:
+    try:
+        values = [int(part) for part in text.split(",") if part.strip()]
+    except ValueError:
+        fail(f"{what} must be comma-separated integers, got {text!r}")
+    if not values:
+        fail(f"{what} is empty")
+    return values
+
+
+def _train_one(config: object, out: Path, resume: bool, threads: int) -> str:
+    """A joblib job: one seed, in its own process, with its share of the cores."""
+    import torch
+
+    from agents.training import train
+
+    torch.set_num_threads(threads)
+    return str(train(config, out, resume=resume))
+
+
+@app.command()
+def train(
+    env: Annotated[str, typer.Option("--env", help="Scenario: a paper name or an mpe2 id.")],
+    algo: Annotated[str, typer.Option(help="Algorithm of both teams: maddpg, m3ddpg or ddpg.")] = "maddpg",
+    normal_algo: Annotated[str | None, typer.Option(help="Override the normal team's algorithm.")] = None,
+    adversary_algo: Annotated[str | None, typer.Option(help="Override the adversary's algorithm.")] = None,
+    alpha: Annotated[float, typer.Option(help="MAAL perturbation rate for opponents (paper grid: 0.1, 0.01, "
+                                              "0.001).")] = 0.01,
+    alpha_team: Annotated[float, typer.Option(help="MAAL perturbation rate for teammates.")] = 1e-5,
+    maal_variant: Annotated[str, typer.Option(help="'paper' (Eqs. 13-14) or 'reference-code' (the released "
+                                                   "code: actor ignores MAAL, critic perturbs all others with "
+                                                   "alpha).")] = "paper",
+    maal_steps: Annotated[int, typer.Option(help="Normalised gradient steps of alpha/K in the inner "
+                                                 "minimisation; 1 is the paper.")] = 1,
+    seed: Annotated[int, typer.Option(help="Random seed of a single run.")] = 0,
+    seeds: Annotated[str | None, typer.Option(help="Comma-separated seeds; each trains into --out/seed-<s>.")] = None,
+    jobs: Annotated[int, typer.Option(help="Seeds trained in parallel (joblib processes).")] = 1,
+    episodes: Annotated[int, typer.Option(help="Episodes to train, counted over all parallel worlds.")] = 60_000,
+    num_envs: Annotated[int, typer.Option(help="Parallel worlds; the data and update budget do not depend on "
+                                               "it.")] = 100,
+    out: Annotated[Path | None, typer.Option(help="Run directory (default runs/train-<env>-<algos>-<time>).")] = None,
+    resume: Annotated[bool, typer.Option(help="Continue the interrupted run in --out.")] = False,
+    profile: Annotated[str, typer.Option(help="World: mpe2 or mpe-2018.")] = "mpe2",
+    device: Annotated[str, typer.Option(help="cpu or cuda.")] = "cpu",
+    lr_actor: Annotated[float, typer.Option(help="Adam learning rate of the actors.")] = 1e-2,
+    lr_critic: Annotated[float, typer.Option(help="Adam learning rate of the critics.")] = 1e-2,
+    gamma: Annotated[float, typer.Option(help="Discount factor.")] = 0.95,
+    batch_size: Annotated[int, typer.Option(help="Minibatch size per agent and update round.")] = 1024,
+    buffer_size: Annotated[int, typer.Option(help="Replay capacity in transitions.")] = 1_000_000,
+    learning_starts: Annotated[int, typer.Option(help="Transitions stored before the first update.")] = 25_600,
+    update_every: Annotated[int, typer.Option(help="Transitions per update round.")] = 100,
+    tau: Annotated[float, typer.Option(help="Polyak rate of the target networks.")] = 0.01,
+    grad_clip: Annotated[float, typer.Option(help="Gradient-norm clip per variable.")] = 0.5,
+    actor_reg: Annotated[float, typer.Option(help="Weight of mean(logits^2) in the actor loss.")] = 1e-3,
+    hidden: Annotated[str, typer.Option(help="Hidden layer sizes, comma-separated.")] = "64,64",
+    log_every: Annotated[int, typer.Option(help="Episodes per learning-curve row.")] = 1000,
+    save_every: Annotated[int, typer.Option(help="Episodes between intermediate checkpoints.")] = 10_000,
+) -> None:
+    """Train MADDPG / M3DDPG / DDPG teams on a scenario and write checkpoints the arena can load."""
+    import time
+    from dataclasses import replace
+
+    from agents.checkpoint import CheckpointError
+    from agents.learner import Hyperparameters
+    from agents.training import TrainConfig
+    from arena.scenarios import canonical_name
+
+    try:
+        scenario = canonical_name(env)
+        hp = Hyperparameters(lr_actor=lr_actor, lr_critic=lr_critic, gamma=gamma, batch_size=batch_size,
+                             buffer_size=buffer_size, learning_starts=learning_starts, update_every=update_every,
+                             tau=tau, grad_clip=grad_clip, actor_reg=actor_reg,
+                             hidden=tuple(parse_ints(hidden, "--hidden")), alpha=alpha, alpha_team=alpha_team,
+                             maal_variant=maal_variant, maal_steps=maal_steps)
+        config = TrainConfig(scenario, normal_algo=normal_algo or algo, adversary_algo=adversary_algo or algo,
+                             seed=seed, episodes=episodes, num_envs=num_envs, profile=profile, device=device,
+                             log_every=log_every, save_every=save_every, hp=hp)
+    except ValueError as error:
+        fail(str(error))
+    if jobs < 1:
+        fail(f"--jobs must be at least 1, got {jobs}")
+    if profile not in ("mpe2", "mpe-2018"):
+        fail(f"unknown profile {profile!r}; valid profiles: mpe2, mpe-2018")
+    if device.startswith("cuda"):
+        import torch
+
+        if not torch.cuda.is_available():
+            fail("--device cuda was asked for but torch sees no CUDA device")
+    if out is None:
+        stamp = time.strftime("%Y%m%d-%H%M%S")
+        out = Path("runs") / f"train-{scenario}-{config.normal_algo}-vs-{config.adversary_algo}-{stamp}"
+    out = writable_directory(out)
+
+    if seeds is None:
+        try:
+            _train_with_progress(config, out, resume)
+        except CheckpointError as error:
+            fail(str(error))
+        return
+    import os
+
+    from joblib import Parallel, delayed
+
+    seed_list = parse_ints(seeds, "--seeds")
+    threads = max(1, (os.cpu_count() or 1) // jobs)
+    tasks = [delayed(_train_one)(replace(config, seed=s), out / f"seed-{s}", resume, threads) for s in seed_list]
+    try:
+        for path in Parallel(n_jobs=jobs, return_as="generator_unordered")(tasks):
+            typer.echo(f"trained {path}")
+    except CheckpointError as error:
+        fail(str(error))
+
+
+def _train_with_progress(config: object, out: Path, resume: bool) -> None:
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+    from agents.training import train
+
+    columns = (TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+               TextColumn("{task.fields[rewards]}"), TextColumn("{task.fields[rate]}"), TimeRemainingColumn())
+    with Progress(*columns, console=console(), transient=False) as bar:
+        task = bar.add_task(f"train {config.scenario}", total=config.episodes, rewards="", rate="")
+
+        def report(progress: object) -> None:
+            rewards = " ".join(f"{side} {value:8.2f}" for side, value in progress.team_rewards.items())
+            bar.update(task, completed=progress.episodes, rewards=rewards,
+                       rate=f"{progress.env_steps_per_s:,.0f} env-steps/s")
+
+        path = train(config, out, resume=resume, progress=report)
+    typer.echo(f"checkpoint written to {path}")
+
+
 def main() -> None:
-    app()
+    """Console entry point: usage errors as one line on stderr (exit 2), never a traceback."""
+    import sys
+
+    try:
+        code = app(standalone_mode=False)  # returns the code of a typer.Exit raised inside a command
+        sys.exit(code if isinstance(code, int) else 0)
+    except typer.Exit as done:
+        sys.exit(done.exit_code)
+    except typer.Abort:
+        typer.secho("error: aborted", err=True, fg=typer.colors.RED)
+        sys.exit(130)
+    except Exception as error:
+        # typer's (or click's) usage errors: duck-typed, as typer moved from click to a vendored copy
+        if not (hasattr(error, "format_message") and hasattr(error, "exit_code")):
+            raise
+        if type(error).__name__ == "NoArgsIsHelpError":
+            error.show()
+            sys.exit(0)
+        typer.secho(f"error: {error.format_message()}", err=True, fg=typer.colors.RED)
+        sys.exit(error.exit_code)
 
 
 if __name__ == "__main__":
