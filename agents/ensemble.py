@@ -45,7 +45,11 @@ class EnsembleMLP(nn.Module):
         """(K, batch, in_features) -> (K, batch, out_features)."""
         last = len(self.weights) - 1
         for layer, (weight, bias) in enumerate(zip(self.weights, self.biases, strict=True)):
-            x = torch.baddbmm(bias, x, weight)
+            if weight.shape[-1] == 1:
+                # a single output (a Q value) as a product and sum: 3x faster on CPU than a one-column bmm
+                x = (x * weight.transpose(1, 2)).sum(-1, keepdim=True) + bias
+            else:
+                x = torch.baddbmm(bias, x, weight)
             if layer < last:
-                x = torch.relu(x)
+                x = x.relu_()  # in place: the product's backward needs its inputs, not its output
         return x

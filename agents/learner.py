@@ -64,12 +64,20 @@ class Hyperparameters:
         return {**asdict(self), "hidden": list(self.hidden)}
 
 
+def softmax(logits: Tensor) -> Tensor:
+    """softmax over the (short) action dimension, written out: torch.softmax over a last dimension of 5 is about
+    3x slower on CPU than these three elementwise passes."""
+    e = (logits - logits.amax(-1, keepdim=True)).exp()
+    return e / e.sum(-1, keepdim=True)
+
+
 def gumbel_softmax(logits: Tensor, generator: torch.Generator | None) -> Tensor:
     """softmax(logits - log(-log U)), U ~ Uniform(0, 1), temperature 1, no straight-through step: the released
     code's action sample, used for acting, for target actions and (reparameterised) in the actor loss."""
+    # torch.rand is in [0, 1): u = 0 only sends that entry to probability 0, and u = 1, the one value that
+    # would give NaN, never occurs
     u = torch.rand(logits.shape, generator=generator, dtype=logits.dtype, device=logits.device)
-    u = u.clamp_min(torch.finfo(logits.dtype).tiny)
-    return torch.softmax(logits - torch.log(-torch.log(u)), -1)
+    return softmax(logits - torch.log(-torch.log(u)))
 
 
 def clip_per_member(grads: list[Tensor], max_norm: float) -> list[Tensor]:
@@ -113,7 +121,7 @@ class Learner:
                 critic_fan_in.append(obs_dims[i] + act)
             else:
                 critic_fan_in.append(joint)
-        self.critic_mask = mask.to(self.device)
+        self.critic_mask = mask.to(self.device) if "ddpg" in self.algorithms else None
 
         kw = {"generator": generator, "dtype": dtype, "device": self.device}
         self.actors = EnsembleMLP(n, self.max_obs, hp.hidden, act, fan_in=obs_dims, **kw)
@@ -149,14 +157,16 @@ class Learner:
     def act(self, obs: Tensor, generator: torch.Generator | None, deterministic: bool = False) -> Tensor:
         """Actions (B, N, A) of every agent for padded observations (B, N, max_obs)."""
         logits = self.actors(obs.transpose(0, 1))  # (N, B, A)
-        actions = torch.softmax(logits, -1) if deterministic else gumbel_softmax(logits, generator)
+        actions = softmax(logits) if deterministic else gumbel_softmax(logits, generator)
         return actions.transpose(0, 1)
 
     # ---- learning --------------------------------------------------------------------------------------------
 
     def q(self, critics: EnsembleMLP, obs: Tensor, actions: Tensor) -> Tensor:
         """Q_k(x_k, a_k) for every learner k: obs (K, b, N, max_obs), actions (K, b, N, A) -> (K, b)."""
-        inputs = torch.cat((obs.flatten(2), actions.flatten(2)), -1) * self.critic_mask
+        inputs = torch.cat((obs.flatten(2), actions.flatten(2)), -1)
+        if self.critic_mask is not None:
+            inputs = inputs * self.critic_mask
         return critics(inputs)[..., 0]
 
     def update(self, replay: ReplayBuffer, generator: torch.Generator) -> dict[str, Tensor]:

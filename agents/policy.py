@@ -9,7 +9,7 @@ from torch import Tensor
 
 from agents.checkpoint import Checkpoint, load_checkpoint
 from agents.ensemble import EnsembleMLP
-from agents.learner import gumbel_softmax
+from agents.learner import gumbel_softmax, softmax
 
 SIDES = ("normal", "adversary", "all")
 
@@ -51,7 +51,7 @@ class TeamPolicy:
     def act(self, obs: dict[str, Tensor], generator: torch.Generator | None = None,
             deterministic: bool = False) -> dict[str, Tensor]:
         logits = self.logits(obs)
-        actions = torch.softmax(logits, -1) if deterministic else gumbel_softmax(logits, generator)
+        actions = softmax(logits) if deterministic else gumbel_softmax(logits, generator)
         return dict(zip(self.agents, actions, strict=True))
 
 

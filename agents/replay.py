@@ -1,7 +1,9 @@
-"""A uniform replay buffer of joint transitions, preallocated as tensors (a ring of `capacity` rows)."""
+"""A uniform replay buffer of joint transitions: one preallocated (capacity, width) tensor used as a ring, so
+adding B transitions is one copy and sampling a minibatch for every learner is one gather."""
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import torch
@@ -19,41 +21,41 @@ class ReplayBuffer:
     def __init__(self, capacity: int, num_agents: int, max_obs: int, act_dim: int,
                  dtype: torch.dtype = torch.float32, device: str | torch.device = "cpu") -> None:
         self.capacity = capacity
-        kw = {"dtype": dtype, "device": device}
-        self.storage = Batch(
-            obs=torch.zeros(capacity, num_agents, max_obs, **kw),
-            actions=torch.zeros(capacity, num_agents, act_dim, **kw),
-            rewards=torch.zeros(capacity, num_agents, **kw),
-            next_obs=torch.zeros(capacity, num_agents, max_obs, **kw),
-        )
+        self.shapes = Batch((num_agents, max_obs), (num_agents, act_dim), (num_agents,), (num_agents, max_obs))
+        self.widths = [math.prod(shape) for shape in self.shapes]
+        self.rows = torch.zeros(capacity, sum(self.widths), dtype=dtype, device=device)
         self.size = 0
         self.cursor = 0
 
     def __len__(self) -> int:
         return self.size
 
+    def split(self, rows: Tensor) -> Batch:
+        """Views of (..., width) rows as the fields of a Batch."""
+        parts = rows.split(self.widths, -1)
+        return Batch(*(part.unflatten(-1, shape) for part, shape in zip(parts, self.shapes, strict=True)))
+
     def add(self, batch: Batch) -> None:
         """Append B transitions (leading dimension B), overwriting the oldest once full."""
         count = batch.obs.shape[0]
-        rows = (self.cursor + torch.arange(count, device=batch.obs.device)) % self.capacity
-        for store, values in zip(self.storage, batch, strict=True):
-            store.index_copy_(0, rows, values)
+        rows = torch.cat([field.reshape(count, -1) for field in batch], 1)
+        index = (self.cursor + torch.arange(count, device=rows.device)) % self.capacity
+        self.rows.index_copy_(0, index, rows)
         self.cursor = (self.cursor + count) % self.capacity
         self.size = min(self.size + count, self.capacity)
 
     def sample(self, shape: tuple[int, ...], generator: torch.Generator) -> Batch:
         """Transitions at uniformly drawn rows, e.g. shape (learners, batch): one index set per learner,
         shared by every agent's data within it (as the released MADDPG code samples)."""
-        device = self.storage.obs.device
-        index = torch.randint(self.size, shape, generator=generator, device=device)
-        return Batch(*(store[index] for store in self.storage))
+        index = torch.randint(self.size, shape, generator=generator, device=self.rows.device)
+        # index_select on the flat index is about twice as fast on CPU as advanced indexing
+        return self.split(self.rows.index_select(0, index.flatten()).unflatten(0, shape))
 
     def state(self) -> dict[str, Tensor]:
         """The filled rows, for checkpoints that resume training."""
-        return {f"replay.{name}": store[: self.size] for name, store in zip(Batch._fields, self.storage, strict=True)}
+        return {"replay.rows": self.rows[: self.size]}
 
     def load_state(self, tensors: dict[str, Tensor], cursor: int) -> None:
-        size = tensors["replay.obs"].shape[0]
-        for name, store in zip(Batch._fields, self.storage, strict=True):
-            store[:size] = tensors[f"replay.{name}"]
-        self.size, self.cursor = size, cursor
+        rows = tensors["replay.rows"]
+        self.rows[: rows.shape[0]] = rows
+        self.size, self.cursor = rows.shape[0], cursor

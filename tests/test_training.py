@@ -60,6 +60,14 @@ def test_seeded_runs_repeat_bit_for_bit(tmp_path) -> None:
     assert not all(torch.equal(wa[k], wc[k]) for k in wa)
 
 
+def test_m3ddpg_with_zero_rates_trains_the_same_weights_as_maddpg(tmp_path) -> None:
+    maddpg = train(tiny("predator-prey"), tmp_path / "ma")
+    zero = Hyperparameters(batch_size=64, buffer_size=20_000, learning_starts=500, alpha=0.0, alpha_team=0.0)
+    m3ddpg = train(tiny("predator-prey", normal_algo="m3ddpg", adversary_algo="m3ddpg", hp=zero), tmp_path / "m3")
+    a, b = weights(maddpg), weights(m3ddpg)
+    assert all(torch.equal(a[k], b[k]) for k in a)
+
+
 def test_resume_continues_bit_for_bit(tmp_path) -> None:
     config = tiny(episodes=300, save_every=100)
     whole = train(config, tmp_path / "whole")
