@@ -37,10 +37,6 @@ class EnsembleMLP(nn.Module):
             self.weights.append(nn.Parameter(weight.to(device)))
             self.biases.append(nn.Parameter(torch.zeros(members, 1, fan_out, dtype=dtype, device=device)))
 
-    @property
-    def members(self) -> int:
-        return self.weights[0].shape[0]
-
     def forward(self, x: Tensor) -> Tensor:
         """(K, batch, in_features) -> (K, batch, out_features)."""
         last = len(self.weights) - 1

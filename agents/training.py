@@ -93,7 +93,7 @@ class Run:
         seeds = torch.Generator().manual_seed(config.seed)
         # independent streams for initialisation, acting, updates and world draws, all from the one seed
         streams = [int(s) for s in torch.randint(2**62, (4,), generator=seeds)]
-        init = torch.Generator(device=device).manual_seed(streams[0])
+        init = torch.Generator().manual_seed(streams[0])  # weights are drawn on the CPU, then moved
         self.act_generator = torch.Generator(device=device).manual_seed(streams[1])
         self.update_generator = torch.Generator(device=device).manual_seed(streams[2])
         self.env_seed = streams[3]

@@ -36,7 +36,7 @@ def test_budget_and_files(tmp_path) -> None:
     assert meta["episodes"] == 200 and training["transitions"] == 200 * 25
     # one round per 100 transitions once 500 are stored: the multiples of 100 in (500, 5000]... from 500 on
     assert training["update_rounds"] == (5000 - 500) // 100 + 1
-    assert meta["weights_sha256"] == sha256_file(out / "weights.safetensors")
+    assert meta["weights_sha256"] == sha256_file(out / "weights.safetensors") == load_checkpoint(out).sha256
     assert {a["name"]: a["role"] for a in meta["agents"]} == {"adversary_0": "adversary", "agent_0": "normal"}
     curve = (out / "curve.csv").read_text().splitlines()
     assert curve[0].startswith("episodes,transitions,update_rounds,wall_time_s,reward_adversary_0")
