@@ -70,7 +70,7 @@ class BatchedEnv:
         self.adversary_team: list[str] = list(self.spec.adversary_team)
         self.state: WorldState | None = None
         self.t = 0
-        # torch.compile fuses the whole step into a few vectorised loops (2-3x faster on CPU) at the price of a
+        # torch.compile fuses the whole step into a few vectorised loops (1.3-2.3x faster on CPU) at the price of a
         # one-off compilation (seconds, cached on disk); the eager path is the same function.
         self._transition = self.transition
         if compile:
