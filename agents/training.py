@@ -224,9 +224,11 @@ class Run:
             self.env(num_envs).generator.set_state(tensors[f"rng.env.{num_envs}"])
         self.episodes, self.transitions = state["episodes"], state["transitions"]
         self.update_rounds, self.wall_time = state["update_rounds"], state["wall_time_s"]
-        if (out / CURVE).is_file():
+        if (out / CURVE).is_file():  # rows logged after the last save are dropped: those episodes run again
             with (out / CURVE).open() as handle:
-                self.curve = [{k: float(v) for k, v in row.items()} for row in csv.DictReader(handle)]
+                rows = [{k: float(v) if any(c in v for c in ".einf") else int(v) for k, v in row.items()}
+                        for row in csv.DictReader(handle)]
+            self.curve = [row for row in rows if row["episodes"] <= self.episodes]
 
 
 def write_curve(out: Path, rows: list[dict[str, float]]) -> None:

@@ -69,7 +69,7 @@ def test_m3ddpg_with_zero_rates_trains_the_same_weights_as_maddpg(tmp_path) -> N
 
 
 def test_resume_continues_bit_for_bit(tmp_path) -> None:
-    config = tiny(episodes=300, save_every=100)
+    config = tiny(episodes=400, save_every=200)  # curve rows every 100 episodes
     whole = train(config, tmp_path / "whole")
 
     class Interrupt(Exception):
@@ -84,7 +84,13 @@ def test_resume_continues_bit_for_bit(tmp_path) -> None:
     resumed = train(config, tmp_path / "cut", resume=True)
     ww, wr = weights(whole), weights(resumed)
     assert all(torch.equal(ww[k], wr[k]) for k in ww)
-    assert (tmp_path / "cut" / "curve.csv").read_text() .count("\n") == (whole / "curve.csv").read_text().count("\n")
+
+    def curve_without_times(path) -> list[list[str]]:
+        rows = [line.split(",") for line in (path / "curve.csv").read_text().splitlines()]
+        column = rows[0].index("wall_time_s")
+        return [row[:column] + row[column + 1:] for row in rows]
+
+    assert curve_without_times(resumed) == curve_without_times(whole)
 
 
 def test_refuses_to_overwrite_or_resume_the_wrong_run(tmp_path) -> None:
