@@ -75,12 +75,13 @@ def test_resume_continues_bit_for_bit(tmp_path) -> None:
     class Interrupt(Exception):
         pass
 
-    def stop_after_200(progress) -> None:
-        if progress.episodes >= 200:
+    def stop_at_300(progress) -> None:  # after the save at 200 and the curve row at 300
+        if progress.episodes >= 300:
             raise Interrupt
 
     with pytest.raises(Interrupt):
-        train(config, tmp_path / "cut", progress=stop_after_200)
+        train(config, tmp_path / "cut", progress=stop_at_300)
+    assert len((tmp_path / "cut" / "curve.csv").read_text().splitlines()) == 4  # header and rows 100-300
     resumed = train(config, tmp_path / "cut", resume=True)
     ww, wr = weights(whole), weights(resumed)
     assert all(torch.equal(ww[k], wr[k]) for k in ww)
