@@ -12,6 +12,7 @@ continues bit for bit.
 from __future__ import annotations
 
 import csv
+import io
 import json
 import platform
 import time
@@ -28,6 +29,7 @@ from agents.checkpoint import CheckpointError, atomic_write_bytes, save_tensors,
 from agents.learner import ALGORITHMS, Hyperparameters, Learner
 from agents.replay import Batch, ReplayBuffer
 from arena.envs import MAX_CYCLES, BatchedEnv, make
+from arena.profiles import get_profile
 from arena.scenarios import get
 
 STATE = "training_state.safetensors"
@@ -51,6 +53,7 @@ class TrainConfig:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "scenario", get(self.scenario).name)
+        get_profile(self.profile)
         for side in (self.normal_algo, self.adversary_algo):
             if side not in ALGORITHMS:
                 raise ValueError(f"unknown algorithm {side!r}; choose from {', '.join(ALGORITHMS)}")
@@ -234,9 +237,11 @@ class Run:
 def write_curve(out: Path, rows: list[dict[str, float]]) -> None:
     if not rows:
         return
-    lines = [",".join(rows[0])] + [",".join(repr(row[k]) if isinstance(row[k], float) else str(row[k])
-                                            for k in rows[0]) for row in rows]
-    atomic_write_bytes(out / CURVE, ("\n".join(lines) + "\n").encode())
+    text = io.StringIO()
+    writer = csv.DictWriter(text, fieldnames=list(rows[0]), lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(rows)
+    atomic_write_bytes(out / CURVE, text.getvalue().encode())
 
 
 def train(config: TrainConfig, out: str | Path, resume: bool = False,

@@ -201,8 +201,6 @@ def train(
         fail(str(error))
     if jobs < 1:
         fail(f"--jobs must be at least 1, got {jobs}")
-    if profile not in ("mpe2", "mpe-2018"):
-        fail(f"unknown profile {profile!r}; valid profiles: mpe2, mpe-2018")
     if device.startswith("cuda"):
         import torch
 
