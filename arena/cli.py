@@ -250,6 +250,162 @@ def _train_with_progress(config: object, out: Path, resume: bool) -> None:
     typer.echo(f"checkpoint written to {path}")
 
 
+PopulationOption = Annotated[
+    list[Path] | None,
+    typer.Option("--population", help="A checkpoint directory or a folder searched for them; repeatable. "
+                                      "Default: the shipped zoo (agents/zoo).")]
+JobsOption = Annotated[int | None, typer.Option("--jobs", help="Parallel jobs (local processes); default all "
+                                                                 "cores.")]
+BackendOption = Annotated[str, typer.Option("--backend", help="loky (local processes) or dask (a "
+                                                                "dask.distributed cluster, see --scheduler).")]
+SchedulerOption = Annotated[str | None, typer.Option("--scheduler", help="Address of the dask scheduler, e.g. "
+                                                                         "tcp://HOST:8786 (with --backend dask).")]
+CacheOption = Annotated[Path, typer.Option("--cache", help="Folder of finished cells and runs, keyed by their "
+                                                           "content; re-runs skip what is there.")]
+ForceOption = Annotated[bool, typer.Option("--force", help="Recompute everything, ignoring the cache.")]
+
+
+def load_teams(population: list[Path] | None, scenarios: list[str]) -> dict[str, list[object]]:
+    """The population split by scenario, or a one-line failure naming the bad path or file."""
+    from agents.checkpoint import CheckpointError
+    from tournaments.population import PopulationError, default_population, load_population, require_teams
+
+    try:
+        members = load_population(population or default_population())
+        return require_teams(members, scenarios)
+    except (PopulationError, CheckpointError) as error:
+        fail(str(error))
+
+
+def check_run_options(backend: str, scheduler: str | None, jobs: int | None, device: str) -> int:
+    """The number of jobs, after checking the backend, scheduler and device settings."""
+    import os
+
+    from tournaments.scheduling import check_backend
+
+    jobs = jobs if jobs is not None else os.cpu_count() or 1
+    try:
+        check_backend(backend, scheduler, jobs)
+    except ValueError as error:
+        fail(str(error))
+    if device.startswith("cuda"):
+        import torch
+
+        if not torch.cuda.is_available():
+            fail("--device cuda was asked for but torch sees no CUDA device")
+    return jobs
+
+
+def stamped(out: Path | None, command: str) -> Path:
+    import time
+
+    return out if out is not None else Path("runs") / f"{command}-{time.strftime('%Y%m%d-%H%M%S')}"
+
+
+def check_out(out: Path) -> None:
+    """Refuse an --out that is a file before any work starts; the directory itself is made at the end."""
+    if out.exists() and not out.is_dir():
+        fail(f"--out {out} is a file, not a directory")
+
+
+def progress_bar() -> object:
+    from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn,
+                               TimeRemainingColumn)
+
+    return Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+                    TextColumn("{task.fields[note]}"), TimeElapsedColumn(), TimeRemainingColumn(),
+                    console=console())
+
+
+@app.command()
+def crossplay(
+    envs: EnvsOption = "all",
+    population: PopulationOption = None,
+    configs: Annotated[int, typer.Option("--configs", help="Evaluate on the first N of the 2500 fixed "
+                                                           "configurations.")] = 2500,
+    deterministic: Annotated[bool, typer.Option(help="Act with softmax(logits) instead of Gumbel-softmax "
+                                                     "samples.")] = False,
+    noise_seed: Annotated[int, typer.Option(help="Seed of the per-configuration Gumbel noise streams.")] = 0,
+    jobs: JobsOption = None,
+    backend: BackendOption = "loky",
+    scheduler: SchedulerOption = None,
+    out: Annotated[Path | None, typer.Option(help="Results folder (default runs/crossplay-<time>).")] = None,
+    cache: CacheOption = Path("runs/cache"),
+    force: ForceOption = False,
+    profile: Annotated[str, typer.Option(help="World: mpe2 or mpe-2018.")] = "mpe2",
+    device: Annotated[str, typer.Option(help="cpu or cuda.")] = "cpu",
+) -> None:
+    """Every normal team of the population against every adversary team, per scenario (the paper's Figure 2).
+
+    Writes episodes.csv (one row per cell and configuration), matrix.csv (per-cell means) and run.json.
+    """
+    import time
+
+    from arena.profiles import get_profile
+    from tournaments.crossplay import algorithm_table, crossplay, matrix_table, plan
+    from tournaments.evaluation import EvaluationSettings
+    from tournaments.outputs import provenance, write_csv, write_json
+
+    names = scenario_names(envs)
+    try:
+        get_profile(profile)
+        settings = EvaluationSettings(count=configs, deterministic=deterministic, noise_seed=noise_seed,
+                                      profile=profile, device=device)
+    except ValueError as error:
+        fail(str(error))
+    jobs = check_run_options(backend, scheduler, jobs, device)
+    out = stamped(out, "crossplay")
+    check_out(out)
+    teams = load_teams(population, names)
+    others = sorted({m.checkpoint.meta["profile"] for ms in teams.values() for m in ms} - {profile})
+    if others:
+        typer.secho(f"note: some checkpoints were trained in the {', '.join(others)} world; evaluating in "
+                    f"{profile}", err=True, fg=typer.colors.YELLOW)
+    cells = plan(teams)
+    started = time.perf_counter()
+    counts = {"computed": 0, "cached": 0}
+    with progress_bar() as bar:
+        task = bar.add_task("cross-play cells", total=len(cells), note="")
+
+        def on_cell(cell: object, computed: bool) -> None:
+            counts["computed" if computed else "cached"] += 1
+            bar.update(task, advance=1, note=f"{cell.scenario} ({counts['cached']} from cache)")
+
+        try:
+            episodes = crossplay(cells, settings, cache, jobs, backend, scheduler, force, on_cell)
+        except KeyboardInterrupt:
+            fail(f"interrupted: {sum(counts.values())} of {len(cells)} cells are finished and cached in {cache}; "
+                 "run the same command again to continue")
+        except ConnectionError as error:
+            fail(str(error))
+    out = writable_directory(out)
+    matrix = matrix_table(episodes)
+    write_csv(episodes, out / "episodes.csv")
+    write_csv(matrix, out / "matrix.csv")
+    write_json(provenance(names, settings=settings.as_dict(), cells=len(cells), **counts,
+                          wall_time_s=round(time.perf_counter() - started, 3), cache=str(cache),
+                          population=[{"checkpoint": m.label, "scenario": m.scenario, "sha256": m.sha256,
+                                       "normal_algo": m.algorithm("normal"),
+                                       "adversary_algo": m.algorithm("adversary")}
+                                      for ms in teams.values() for m in ms]),
+               out / "run.json")
+    print_algorithm_table(algorithm_table(matrix), f"Cross-play: mean normal-team return over {configs} "
+                                                   "configurations")
+    typer.echo(f"{len(cells)} cells ({counts['cached']} from the cache) -> {out}")
+
+
+def print_algorithm_table(table: object, title: str) -> None:
+    from rich.table import Table
+
+    shown = Table(title=title)
+    for column in ("scenario", "normal", "adversary", "normal return", "adversary return", "cells"):
+        shown.add_column(column, justify="right" if "return" in column or column == "cells" else "left")
+    for row in table.itertuples():
+        shown.add_row(row.env, row.normal_algo, row.adversary_algo, f"{row.normal_reward:.3f}",
+                      f"{row.adversary_reward:.3f}", str(row.cells))
+    console().print(shown)
+
+
 def main() -> None:
     """Console entry point: usage errors as one line on stderr (exit 2), never a traceback."""
     import sys

@@ -1,0 +1,1 @@
+"""Tournaments between trained teams: cross-play matrices and disruptive adversaries, parallel and cached."""

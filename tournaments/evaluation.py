@@ -1,0 +1,128 @@
+"""Evaluating a normal team against an adversary team on the fixed configurations, batched through the engine.
+
+Reproducibility is by construction, not by luck of floating point:
+- every configuration has its own fixed stream of Gumbel noise, row c of one (SET_SIZE, 25, N, A) tensor of
+  uniforms drawn from `noise_seed`; all cells share it (common random numbers), so two cells differ only by
+  their policies;
+- configurations are always evaluated in the same aligned blocks of `BLOCK` (block b holds configurations
+  b*BLOCK .. (b+1)*BLOCK - 1 of the set, even when fewer are asked for), because SIMD tails and BLAS kernels
+  make the last bits of a float depend on the batch shape (measured: a batch of 257 or 3 differs from one of
+  2500 in the 6th digit of a return). A configuration's result is therefore the same whatever `count`, the
+  order of cells, the number of jobs or the machine's scheduling.
+
+`BLOCK` is the whole set: one block of 2500 worlds was 2x faster per cell than five of 500 (0.08 s vs 0.20 s on
+keep-away, 2 CPU cores), and a smaller `count` costs at most one block.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+from typing import Protocol
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from agents.learner import softmax
+from arena.configs import SET_SIZE, load
+from arena.envs import MAX_CYCLES, make
+from arena.scenarios import get
+
+BLOCK = SET_SIZE
+
+
+class Team(Protocol):
+    """What the evaluator needs of a team: its agents (a subset of the scenario's) and their logits."""
+
+    agents: list[str]
+
+    def logits(self, obs: dict[str, Tensor]) -> Tensor:
+        """(K, B, act_dim) for the team's K agents, in `agents` order."""
+        ...
+
+
+@dataclass(frozen=True)
+class EvaluationSettings:
+    """Everything besides the two teams that determines an evaluation's numbers."""
+
+    count: int = SET_SIZE  # the first `count` configurations of the set
+    deterministic: bool = False  # softmax(logits) instead of Gumbel-softmax samples
+    noise_seed: int = 0
+    profile: str = "mpe2"
+    dtype: str = "float32"
+    device: str = "cpu"
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.count, int) or not 1 <= self.count <= SET_SIZE:
+            raise ValueError(f"the number of configurations must be between 1 and {SET_SIZE}, got {self.count!r}")
+        if self.dtype not in ("float32", "float64"):
+            raise ValueError(f"dtype must be float32 or float64, got {self.dtype!r}")
+
+    def as_dict(self) -> dict[str, object]:
+        return {"count": self.count, "deterministic": self.deterministic, "noise_seed": self.noise_seed,
+                "profile": self.profile, "dtype": self.dtype, "device": self.device, "block": BLOCK}
+
+
+@lru_cache(maxsize=8)
+def _uniforms(scenario: str, noise_seed: int) -> Tensor:
+    spec = get(scenario)
+    generator = torch.Generator().manual_seed(noise_seed)
+    # drawn in float64 once, so float32 and float64 evaluations see the same noise up to rounding
+    return torch.rand((SET_SIZE, MAX_CYCLES, spec.num_agents, spec.act_dim), generator=generator,
+                      dtype=torch.float64)
+
+
+def gumbel_noise(scenario: str, noise_seed: int, lo: int, hi: int, dtype: torch.dtype,
+                 device: torch.device) -> Tensor:
+    """-log(-log U) for configurations lo..hi-1, laid out (steps, N, B, A) for the stacked logits."""
+    u = _uniforms(get(scenario).name, noise_seed)[lo:hi].permute(1, 2, 0, 3)
+    return (-torch.log(-torch.log(u))).to(dtype=dtype, device=device).contiguous()
+
+
+@dataclass(frozen=True)
+class EpisodeReturns:
+    """Episode returns per configuration, in configuration order."""
+
+    config: np.ndarray  # (C,) configuration ids
+    normal: np.ndarray  # (C,) the normal team's return: the sum over steps of its members' mean reward
+    adversary: np.ndarray  # (C,) the adversary team's return, likewise
+
+
+def evaluate(scenario: str, normal: Team, adversary: Team, settings: EvaluationSettings) -> EpisodeReturns:
+    """Play `normal` against `adversary` on the first `settings.count` configurations of the fixed set."""
+    spec = get(scenario)
+    configs = load(spec.name)
+    dtype = getattr(torch, settings.dtype)
+    device = torch.device(settings.device)
+    if sorted(normal.agents) != sorted(spec.normal_team) or sorted(adversary.agents) != sorted(spec.adversary_team):
+        raise ValueError(f"{spec.name}: the teams must be its normal team {list(spec.normal_team)} and its "
+                         f"adversary {list(spec.adversary_team)}")
+    # agent order of the stacked (normal, adversary) logits -> the scenario's order
+    order = torch.tensor([(normal.agents + adversary.agents).index(agent) for agent in spec.agents], device=device)
+    normal_rows = [spec.agents.index(agent) for agent in spec.normal_team]
+    adversary_rows = [spec.agents.index(agent) for agent in spec.adversary_team]
+    env = None
+    normal_returns, adversary_returns = [], []
+    for block in range(math.ceil(settings.count / BLOCK)):
+        lo, hi = block * BLOCK, min((block + 1) * BLOCK, len(configs))
+        if env is None or env.num_envs != hi - lo:
+            env = make(spec.name, hi - lo, profile=settings.profile, dtype=dtype, device=device)
+        noise = None if settings.deterministic else gumbel_noise(spec.name, settings.noise_seed, lo, hi, dtype,
+                                                                 device)
+        obs = env.reset(configs[lo:hi])
+        returns = torch.zeros(spec.num_agents, hi - lo, dtype=dtype, device=device)
+        with torch.no_grad():
+            for t in range(MAX_CYCLES):
+                logits = torch.cat((normal.logits(obs), adversary.logits(obs)))[order]  # (N, B, A)
+                actions = softmax(logits if noise is None else logits + noise[t])
+                step = env.step(actions.transpose(0, 1))
+                returns += torch.stack([step.rewards[agent] for agent in spec.agents])
+                obs = step.obs
+        normal_returns.append(returns[normal_rows].mean(0))
+        adversary_returns.append(returns[adversary_rows].mean(0))
+    count = settings.count
+    return EpisodeReturns(configs.index[:count].copy(),
+                          torch.cat(normal_returns)[:count].double().cpu().numpy(),
+                          torch.cat(adversary_returns)[:count].double().cpu().numpy())

@@ -1,0 +1,115 @@
+"""Populations: the checkpoints a tournament draws its teams from, found on disk and labelled by algorithm.
+
+A team is the normal side or the adversary side of one checkpoint; it is labelled by the algorithm its agents
+were trained with (`meta.json`), so results aggregate per algorithm over seeds. A population is given as paths:
+a checkpoint directory, or a folder searched recursively for checkpoints. The search skips `intermediate/`
+folders (the snapshots `arena train` writes on the way) and disruptor checkpoints (`arena disrupt` outputs,
+whose normal side is a frozen copy of a victim); name such a checkpoint's directory to include it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+
+from agents.checkpoint import META, WEIGHTS, Checkpoint, CheckpointError, load_checkpoint
+from agents.policy import TeamPolicy
+
+ZOO = Path(__file__).resolve().parent.parent / "agents" / "zoo"
+SKIPPED_FOLDERS = {"intermediate"}
+
+
+class PopulationError(ValueError):
+    """A population that cannot be used: a path that does not exist, or no team for a requested scenario."""
+
+
+@dataclass(frozen=True)
+class Member:
+    """One checkpoint of a population and the name it goes by in result tables."""
+
+    checkpoint: Checkpoint
+    label: str  # the path as found, unique within the population
+
+    @property
+    def scenario(self) -> str:
+        return self.checkpoint.spec.name
+
+    @property
+    def sha256(self) -> str:
+        return self.checkpoint.sha256
+
+    def algorithm(self, side: str) -> str:
+        return self.checkpoint.algorithm(side)
+
+    def team(self, side: str, dtype: torch.dtype = torch.float32, device: str | torch.device = "cpu") -> TeamPolicy:
+        return TeamPolicy(self.checkpoint, side, dtype, device)
+
+
+def _is_checkpoint(directory: Path) -> bool:
+    return (directory / META).is_file() or (directory / WEIGHTS).is_file()
+
+
+def find_checkpoints(path: Path) -> list[Path]:
+    """`path` itself if it is a checkpoint, else every checkpoint below it (see the module docstring)."""
+    if not path.exists():
+        raise PopulationError(f"population path {path} does not exist")
+    if not path.is_dir():
+        raise PopulationError(f"population path {path} is a file; give a checkpoint directory or a folder of them")
+    if _is_checkpoint(path):
+        return [path]
+    found = []
+    for meta in sorted(path.rglob(META)):
+        directory = meta.parent
+        if SKIPPED_FOLDERS & set(directory.relative_to(path).parts):
+            continue
+        found.append(directory)
+    return found
+
+
+def load_population(paths: Sequence[str | Path]) -> list[Member]:
+    """Every checkpoint under `paths`, validated (CheckpointError naming the file otherwise), without repeats
+    of the same weights; disruptor checkpoints are kept only when named directly."""
+    members: list[Member] = []
+    seen: set[tuple[str, str]] = set()
+    for given in paths:
+        root = Path(given)
+        for directory in find_checkpoints(root):
+            checkpoint = load_checkpoint(directory)
+            if directory != root and "disruptor" in checkpoint.meta:
+                continue
+            key = (checkpoint.spec.name, checkpoint.sha256)
+            if key not in seen:
+                seen.add(key)
+                members.append(Member(checkpoint, str(directory)))
+    return members
+
+
+def default_population() -> list[Path]:
+    """The shipped model zoo, or a PopulationError that says how to get a population."""
+    if not ZOO.is_dir() or not find_checkpoints(ZOO):
+        raise PopulationError(f"the model zoo ({ZOO}) holds no checkpoints yet; train some with `arena train` "
+                              "and pass them with --population PATH (a checkpoint or a folder of them)")
+    return [ZOO]
+
+
+def for_scenario(members: Iterable[Member], scenario: str) -> list[Member]:
+    return [member for member in members if member.scenario == scenario]
+
+
+def require_teams(members: Sequence[Member], scenarios: Iterable[str]) -> dict[str, list[Member]]:
+    """The population split by scenario; PopulationError if a requested scenario has no checkpoint."""
+    split = {scenario: for_scenario(members, scenario) for scenario in scenarios}
+    missing = [scenario for scenario, found in split.items() if not found]
+    if missing:
+        have = sorted({member.scenario for member in members}) or ["none"]
+        raise PopulationError(f"the population has no team for {', '.join(missing)} (it has checkpoints for "
+                              f"{', '.join(have)}); train one with `arena train --env {missing[0]}` or choose "
+                              "--envs accordingly")
+    return split
+
+
+__all__ = ["ZOO", "CheckpointError", "Member", "PopulationError", "default_population", "find_checkpoints",
+           "for_scenario", "load_population", "require_teams"]

@@ -1,0 +1,86 @@
+"""Running independent jobs (cross-play cells, disruptor runs) through joblib, on local processes or a dask cluster.
+
+Jobs are calls of a cached function (see `tournaments.caching`). Those already in the cache are loaded in the
+calling process and never shipped; the rest run through `joblib.Parallel`, with the loky backend (local
+processes, `jobs` of them, each with its share of the cores) or joblib's dask backend on the
+`distributed.Client` of `scheduler` (e.g. ``tcp://host:8786``). Workers store each result in the cache as
+soon as it is finished, so on a cluster the cache folder must be on a file system every worker sees.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Hashable, Iterator, Sequence
+from contextlib import ExitStack
+from dataclasses import dataclass, field
+from typing import Any
+
+from joblib import Parallel, delayed, parallel_config
+
+BACKENDS = ("loky", "dask")
+
+
+@dataclass(frozen=True)
+class Job:
+    """One call of a cached function: `function(**kwargs)`, known to the caller as `id`."""
+
+    id: Hashable
+    function: Any  # a joblib MemorizedFunc
+    kwargs: dict[str, Any] = field(default_factory=dict)
+
+    def is_cached(self) -> bool:
+        return bool(self.function.check_call_in_cache(**self.kwargs))
+
+
+def _execute(index: int, function: Any, kwargs: dict[str, Any], force: bool,
+             threads: int | None) -> tuple[int, Any]:
+    """In a worker: the job's result, tagged with its index because results come back unordered."""
+    if threads is not None:
+        import torch
+
+        torch.set_num_threads(threads)
+    return index, function.call(**kwargs)[0] if force else function(**kwargs)
+
+
+def check_backend(backend: str, scheduler: str | None, jobs: int) -> None:
+    """ValueError with an actionable message for settings that cannot run."""
+    if backend not in BACKENDS:
+        raise ValueError(f"unknown backend {backend!r}; choose from {', '.join(BACKENDS)}")
+    if backend == "dask" and not scheduler:
+        raise ValueError("--backend dask needs --scheduler tcp://HOST:PORT (the address of a running dask "
+                         "scheduler)")
+    if backend == "loky" and scheduler:
+        raise ValueError("--scheduler is only used with --backend dask")
+    if jobs < 1:
+        raise ValueError(f"--jobs must be at least 1, got {jobs}")
+
+
+def run_jobs(jobs: Sequence[Job], n_jobs: int = 1, backend: str = "loky", scheduler: str | None = None,
+             force: bool = False) -> Iterator[tuple[Hashable, Any, bool]]:
+    """Yield (job id, result, whether it was computed now) for every job: cached ones first, the others as
+    they finish, in any order. `force` recomputes (and re-stores) every job."""
+    check_backend(backend, scheduler, n_jobs)
+    pending = []
+    for job in jobs:
+        if not force and job.is_cached():
+            yield job.id, job.function(**job.kwargs), False
+        else:
+            pending.append(job)
+    if not pending:
+        return
+    with ExitStack() as stack:
+        if backend == "dask":
+            from distributed import Client
+
+            try:
+                stack.enter_context(Client(scheduler, timeout="10s"))
+            except OSError as error:
+                raise ConnectionError(f"cannot reach the dask scheduler at {scheduler}: {error}") from None
+            stack.enter_context(parallel_config(backend="dask", wait_for_workers_timeout=60))
+            n_jobs, threads = -1, None  # dask's workers limit their own threads (OMP_NUM_THREADS=1)
+        else:
+            n_jobs = min(n_jobs, len(pending))
+            threads = max(1, (os.cpu_count() or 1) // n_jobs) if n_jobs > 1 else None
+        calls = (delayed(_execute)(i, job.function, job.kwargs, force, threads) for i, job in enumerate(pending))
+        for i, result in Parallel(n_jobs=n_jobs, return_as="generator_unordered")(calls):
+            yield pending[i].id, result, True
