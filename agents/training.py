@@ -85,6 +85,12 @@ class Progress:
     team_rewards: dict[str, float]  # mean episode reward of the normal and adversary teams, recent episodes
 
 
+def update_rounds_due(before: int, after: int, stored: int, hp: Hyperparameters) -> int:
+    """Update rounds owed as the transition count goes from `before` to `after`: one per `update_every`
+    transitions, once `learning_starts` transitions are stored (Algorithm 1's schedule, in transitions)."""
+    return after // hp.update_every - before // hp.update_every if stored >= hp.learning_starts else 0
+
+
 class Run:
     """One training run's live objects: env, learner, replay, generators and counters."""
 
@@ -132,10 +138,9 @@ class Run:
             rewards = torch.stack([step.rewards[agent] for agent in self.spec.agents], 1)
             self.replay.add(Batch(obs, actions, rewards, next_obs))
             before, self.transitions = self.transitions, self.transitions + batch
-            if len(self.replay) >= hp.learning_starts:
-                for _ in range(self.transitions // hp.update_every - before // hp.update_every):
-                    self.learner.update(self.replay, self.update_generator)
-                    self.update_rounds += 1
+            for _ in range(update_rounds_due(before, self.transitions, len(self.replay), hp)):
+                self.learner.update(self.replay, self.update_generator)
+                self.update_rounds += 1
             returns += rewards
             obs = next_obs
         self.episodes += batch

@@ -309,8 +309,14 @@ def check_out(out: Path) -> None:
 
 
 def progress_bar() -> object:
-    from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn,
-                               TimeRemainingColumn)
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
 
     return Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
                     TextColumn("{task.fields[note]}"), TimeElapsedColumn(), TimeRemainingColumn(),
@@ -392,6 +398,178 @@ def crossplay(
     print_algorithm_table(algorithm_table(matrix), f"Cross-play: mean normal-team return over {configs} "
                                                    "configurations")
     typer.echo(f"{len(cells)} cells ({counts['cached']} from the cache) -> {out}")
+
+
+def resolve_victims(victim: str, envs: str | None, population: list[Path] | None) -> list[object]:
+    """The frozen teams: every checkpoint of the population whose normal team was trained with `victim`, or
+    the checkpoint(s) at the path `victim`; one-line failures otherwise."""
+    from agents.checkpoint import CheckpointError
+    from agents.learner import ALGORITHMS
+    from tournaments.population import PopulationError, load_population
+
+    if victim in ALGORITHMS:
+        names = scenario_names(envs or "all")
+        teams = load_teams(population, names)
+        chosen = {name: [m for m in members if m.algorithm("normal") == victim] for name, members in teams.items()}
+        missing = [name for name, members in chosen.items() if not members]
+        if missing:
+            fail(f"the population has no checkpoint whose normal team is {victim} for {', '.join(missing)}; "
+                 "choose --envs accordingly or add such checkpoints with --population")
+        return [m for members in chosen.values() for m in members]
+    if not Path(victim).exists():
+        fail(f"unknown victim {victim!r}: give an algorithm ({', '.join(ALGORITHMS)}) or a checkpoint path")
+    try:
+        members = load_population([Path(victim)])
+    except (PopulationError, CheckpointError) as error:
+        fail(str(error))
+    if not members:
+        fail(f"no checkpoint found under {victim}")
+    if envs is not None:
+        names = scenario_names(envs)
+        members = [m for m in members if m.scenario in names]
+        if not members:
+            fail(f"the victim {victim} has no checkpoint for {', '.join(names)}")
+    return members
+
+
+@app.command()
+def disrupt(
+    victim: Annotated[str, typer.Option("--victim", help="Whose normal team to freeze: an algorithm (every such "
+                                                         "checkpoint of the population) or a checkpoint path.")],
+    envs: Annotated[str | None, typer.Option("--envs", help="'all' or a comma-separated list (default: all, or "
+                                                            "the victim checkpoint's scenario).")] = None,
+    population: PopulationOption = None,
+    seeds: Annotated[str, typer.Option(help="Comma-separated disruptor seeds.")] = "0",
+    episodes: Annotated[int, typer.Option(help="Disruptor training episodes.")] = 20_000,
+    eval_every: Annotated[int, typer.Option(help="Disruptor episodes between learning-curve points.")] = 1000,
+    configs: Annotated[int, typer.Option(help="Fixed configurations behind each curve point (the final point "
+                                              "always uses all 2500).")] = 2500,
+    patience: Annotated[int, typer.Option(help="Stop once this many curve points bring no new low of the "
+                                               "normal reward (beyond --tolerance); 0 trains for --episodes.")] = 0,
+    tolerance: Annotated[float, typer.Option(help="Improvement in return units that counts as a new low.")] = 0.0,
+    num_envs: Annotated[int, typer.Option(help="Parallel training worlds.")] = 100,
+    deterministic: Annotated[bool, typer.Option(help="The victim acts with softmax(logits), not samples.")] = False,
+    noise_seed: Annotated[int, typer.Option(help="Seed of the evaluation's Gumbel noise streams.")] = 0,
+    lr_actor: Annotated[float, typer.Option(help="Adam learning rate of the disruptor's actor.")] = 1e-2,
+    lr_critic: Annotated[float, typer.Option(help="Adam learning rate of its critic.")] = 1e-2,
+    batch_size: Annotated[int, typer.Option(help="Minibatch size per update round.")] = 1024,
+    buffer_size: Annotated[int, typer.Option(help="Replay capacity in transitions.")] = 1_000_000,
+    learning_starts: Annotated[int, typer.Option(help="Transitions stored before the first update.")] = 25_600,
+    jobs: JobsOption = None,
+    backend: BackendOption = "loky",
+    scheduler: SchedulerOption = None,
+    out: Annotated[Path | None, typer.Option(help="Results folder (default runs/disrupt-<time>).")] = None,
+    cache: CacheOption = Path("runs/cache"),
+    force: ForceOption = False,
+    profile: Annotated[str, typer.Option(help="World: mpe2 or mpe-2018.")] = "mpe2",
+    device: Annotated[str, typer.Option(help="cpu or cuda.")] = "cpu",
+) -> None:
+    """Freeze a victim's normal team and train disruptive DDPG adversaries on minus its reward (Figure 3).
+
+    Writes curves.csv (the frozen team's reward every --eval-every episodes), final.csv (per run: before,
+    after, gap), final_episodes.csv (per run and configuration), run.json and the disruptors as checkpoints.
+    """
+    import tempfile
+    import threading
+    import time
+    from dataclasses import replace
+
+    from agents.learner import Hyperparameters
+    from arena.profiles import get_profile
+    from tournaments.disruption import DisruptSettings, curves_table, disruptor_jobs, final_tables, write_disruptor
+    from tournaments.outputs import provenance, write_csv, write_json
+    from tournaments.scheduling import ProgressFile, run_jobs
+
+    seed_list = parse_ints(seeds, "--seeds")
+    if min(seed_list) < 0:
+        fail("--seeds must be zero or positive")
+    try:
+        get_profile(profile)
+        hp = replace(Hyperparameters(), lr_actor=lr_actor, lr_critic=lr_critic, batch_size=batch_size,
+                     buffer_size=buffer_size, learning_starts=learning_starts)
+        settings = DisruptSettings(episodes=episodes, eval_every=eval_every, configs=configs, num_envs=num_envs,
+                                   patience=patience, tolerance=tolerance, deterministic=deterministic,
+                                   noise_seed=noise_seed, profile=profile, device=device, hp=hp)
+    except ValueError as error:
+        fail(str(error))
+    jobs = check_run_options(backend, scheduler, jobs, device)
+    out = stamped(out, "disrupt")
+    check_out(out)
+    victims = resolve_victims(victim, envs, population)
+    started = time.perf_counter()
+    with tempfile.TemporaryDirectory(prefix="arena-progress-") as progress_dir, progress_bar() as bar:
+        files: dict[tuple[str, str, int], ProgressFile] = {}
+        tasks: dict[tuple[str, str, int], int] = {}
+
+        def progress_for(job_id: tuple[str, str, int]) -> ProgressFile:
+            files[job_id] = ProgressFile(Path(progress_dir) / f"{len(files)}.json")
+            return files[job_id]
+
+        jobs_list = disruptor_jobs(victims, seed_list, settings, cache, progress_for)
+        by_id = {job.id: m for job, m in zip(jobs_list, [m for m in victims for _ in seed_list], strict=True)}
+        overall = bar.add_task("disruptor runs", total=len(jobs_list), note="")
+        stop = threading.Event()
+
+        def poll() -> None:  # workers write their progress files; this thread shows them
+            while not stop.wait(0.5):
+                for job_id, file in files.items():
+                    update = file.read()
+                    if update is None:
+                        continue
+                    if job_id not in tasks:
+                        tasks[job_id] = bar.add_task(f"  {job_id[0]} {by_id[job_id].algorithm('normal')} "
+                                                     f"seed {job_id[2]}", total=update["total"], note="")
+                    bar.update(tasks[job_id], completed=update["episode"],
+                               note=f"normal reward {update['normal_reward']:8.3f}")
+
+        poller = threading.Thread(target=poll, daemon=True)
+        poller.start()
+        results, cached_runs = {}, 0
+        try:
+            for job_id, result, computed in run_jobs(jobs_list, jobs, backend, scheduler, force):
+                results[job_id] = result
+                cached_runs += not computed
+                if job_id in tasks:
+                    bar.update(tasks[job_id], completed=result["episodes"], visible=False)
+                bar.update(overall, advance=1, note=f"last: {job_id[0]} seed {job_id[2]} -> "
+                                                    f"{float(result['final']['normal_reward'].mean()):.3f}")
+        except KeyboardInterrupt:
+            fail(f"interrupted: {len(results)} of {len(jobs_list)} disruptor runs are finished and cached in "
+                 f"{cache}; run the same command again to continue")
+        except ConnectionError as error:
+            fail(str(error))
+        finally:
+            stop.set()
+    out = writable_directory(out)
+    write_csv(curves_table(by_id, results), out / "curves.csv")
+    summary, final_episodes = final_tables(by_id, results)
+    write_csv(summary, out / "final.csv")
+    write_csv(final_episodes, out / "final_episodes.csv")
+    for job_id, result in results.items():
+        member = by_id[job_id]
+        write_disruptor(out / "disruptors" / job_id[0] / f"{member.algorithm('normal')}-{member.sha256[:12]}"
+                        / f"seed-{job_id[2]}", result)
+    write_json(provenance(sorted({m.scenario for m in victims}), settings=settings.as_dict(), runs=len(results),
+                          cached=cached_runs, wall_time_s=round(time.perf_counter() - started, 3),
+                          cache=str(cache), victims=[{"checkpoint": m.label, "scenario": m.scenario,
+                                                      "sha256": m.sha256, "algo": m.algorithm("normal")}
+                                                     for m in victims], seeds=seed_list),
+               out / "run.json")
+    print_disruption_table(summary)
+    typer.echo(f"{len(results)} disruptor runs ({cached_runs} from the cache) -> {out}")
+
+
+def print_disruption_table(summary: object) -> None:
+    from rich.table import Table
+
+    shown = Table(title="Frozen normal teams against disruptive adversaries (mean return)")
+    for column in ("scenario", "victim", "seeds", "before", "after", "gap"):
+        shown.add_column(column, justify="left" if column in ("scenario", "victim") else "right")
+    grouped = summary.groupby(["env", "victim_algo"], sort=False)
+    for (env, algo), rows in grouped:
+        shown.add_row(env, algo, str(len(rows)), f"{rows.initial_normal_reward.mean():.3f}",
+                      f"{rows.final_normal_reward.mean():.3f}", f"{rows.gap.mean():.3f}")
+    console().print(shown)
 
 
 def print_algorithm_table(table: object, title: str) -> None:

@@ -9,13 +9,17 @@ soon as it is finished, so on a cluster the cache folder must be on a file syste
 
 from __future__ import annotations
 
+import json
 import os
 from collections.abc import Hashable, Iterator, Sequence
 from contextlib import ExitStack
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 from joblib import Parallel, delayed, parallel_config
+
+from agents.checkpoint import atomic_write_bytes
 
 BACKENDS = ("loky", "dask")
 
@@ -84,3 +88,20 @@ def run_jobs(jobs: Sequence[Job], n_jobs: int = 1, backend: str = "loky", schedu
         calls = (delayed(_execute)(i, job.function, job.kwargs, force, threads) for i, job in enumerate(pending))
         for i, result in Parallel(n_jobs=n_jobs, return_as="generator_unordered")(calls):
             yield pending[i].id, result, True
+
+
+class ProgressFile:
+    """A progress callback that works from any process on this machine: each call atomically rewrites a small
+    JSON file, which the caller polls (`read`). Picklable, unlike a closure over a progress bar."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+
+    def __call__(self, update: dict[str, Any]) -> None:
+        atomic_write_bytes(self.path, json.dumps(update).encode())
+
+    def read(self) -> dict[str, Any] | None:
+        try:
+            return json.loads(self.path.read_text())
+        except (OSError, ValueError):
+            return None
