@@ -587,7 +587,10 @@ def print_algorithm_table(table: object, title: str) -> None:
 def main() -> None:
     """Console entry point: usage errors as one line on stderr (exit 2), never a traceback."""
     import sys
+    import warnings
 
+    # warnings as one line a user can read, not a source excerpt
+    warnings.formatwarning = lambda message, category, *rest: f"warning: {message}\n"
     try:
         code = app(standalone_mode=False)  # returns the code of a typer.Exit raised inside a command
         sys.exit(code if isinstance(code, int) else 0)

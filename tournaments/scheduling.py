@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import os
+import warnings
 from collections.abc import Hashable, Iterator, Sequence
 from contextlib import ExitStack
 from dataclasses import dataclass, field
@@ -64,12 +65,19 @@ def run_jobs(jobs: Sequence[Job], n_jobs: int = 1, backend: str = "loky", schedu
     """Yield (job id, result, whether it was computed now) for every job: cached ones first, the others as
     they finish, in any order. `force` recomputes (and re-stores) every job."""
     check_backend(backend, scheduler, n_jobs)
-    pending = []
+    pending: list[tuple[Job, bool]] = []  # (job, whether to overwrite its cache entry)
     for job in jobs:
-        if not force and job.is_cached():
-            yield job.id, job.function(**job.kwargs), False
-        else:
-            pending.append(job)
+        if force or not job.is_cached():
+            pending.append((job, force))
+            continue
+        try:
+            result = job.function.call_and_shelve(**job.kwargs).get()
+        except Exception as error:  # a damaged entry (any unpickling error): compute it again and overwrite it
+            warnings.warn(f"the cached result of {job.id} could not be read ({type(error).__name__}); "
+                          "recomputing it", stacklevel=2)
+            pending.append((job, True))
+            continue
+        yield job.id, result, False
     if not pending:
         return
     with ExitStack() as stack:
@@ -85,9 +93,10 @@ def run_jobs(jobs: Sequence[Job], n_jobs: int = 1, backend: str = "loky", schedu
         else:
             n_jobs = min(n_jobs, len(pending))
             threads = max(1, (os.cpu_count() or 1) // n_jobs) if n_jobs > 1 else None
-        calls = (delayed(_execute)(i, job.function, job.kwargs, force, threads) for i, job in enumerate(pending))
+        calls = (delayed(_execute)(i, job.function, job.kwargs, overwrite, threads)
+                 for i, (job, overwrite) in enumerate(pending))
         for i, result in Parallel(n_jobs=n_jobs, return_as="generator_unordered")(calls):
-            yield pending[i].id, result, True
+            yield pending[i][0].id, result, True
 
 
 class ProgressFile:

@@ -1,0 +1,173 @@
+"""`arena crossplay` and `arena disrupt` as a user drives them: outputs, resumption after a kill, a dask cluster,
+and bad input refused in one line with results already in --out untouched."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pandas as pd
+import pytest
+
+from tests.checkpoints import make_checkpoint
+
+TINY_DISRUPT = ["--episodes", "300", "--eval-every", "100", "--num-envs", "50", "--learning-starts", "2000",
+                "--batch-size", "128", "--buffer-size", "20000"]
+
+
+def arena(*args: str, timeout: int = 300, cwd=None) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "arena.cli", *args], capture_output=True, text=True,
+                          timeout=timeout, cwd=cwd)
+
+
+def assert_one_line_error(done: subprocess.CompletedProcess, *fragments: str) -> None:
+    assert done.returncode != 0
+    assert "Traceback" not in done.stderr and "Traceback" not in done.stdout
+    lines = [line for line in done.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1 and lines[0].startswith("error: "), done.stderr
+    for fragment in fragments:
+        assert fragment in lines[0], lines[0]
+
+
+@pytest.fixture(scope="module")
+def zoo(tmp_path_factory):
+    root = tmp_path_factory.mktemp("zoo")
+    for scenario in ("keep-away", "physical-deception"):
+        make_checkpoint(root / f"{scenario}-maddpg", scenario, "maddpg", seed=0)
+        make_checkpoint(root / f"{scenario}-m3ddpg", scenario, "m3ddpg", seed=1)
+    return root
+
+
+def test_crossplay_writes_tables_and_a_rerun_comes_from_the_cache(zoo, tmp_path) -> None:
+    out, cache = tmp_path / "out", tmp_path / "cache"
+    args = ["crossplay", "--envs", "simple_push,physical-deception", "--population", str(zoo), "--configs", "60",
+            "--jobs", "2", "--out", str(out), "--cache", str(cache)]
+    done = arena(*args)
+    assert done.returncode == 0, done.stderr
+    assert "8 cells (0 from the cache)" in done.stdout and "keep-away" in done.stdout
+    episodes = pd.read_csv(out / "episodes.csv")
+    matrix = pd.read_csv(out / "matrix.csv")
+    assert len(episodes) == 8 * 60 and len(matrix) == 8
+    assert set(episodes.normal_algo) == set(episodes.adversary_algo) == {"maddpg", "m3ddpg"}
+    run = json.loads((out / "run.json").read_text())
+    assert run["settings"]["count"] == 60 and len(run["population"]) == 4
+    assert set(run["configuration_sets"]) == {"keep-away", "physical-deception"}
+    again = arena(*args)
+    assert again.returncode == 0, again.stderr
+    assert "8 cells (8 from the cache)" in again.stdout
+    pd.testing.assert_frame_equal(pd.read_csv(out / "episodes.csv"), episodes)
+
+
+def test_a_killed_crossplay_resumes_without_redoing_finished_cells(tmp_path) -> None:
+    zoo = tmp_path / "zoo"
+    for seed in range(4):
+        make_checkpoint(zoo / f"pp-{seed}", "predator-prey", "maddpg", seed=seed)
+    cache = tmp_path / "cache"
+    args = [sys.executable, "-m", "arena.cli", "crossplay", "--envs", "predator-prey", "--population", str(zoo),
+            "--jobs", "1", "--out", str(tmp_path / "out"), "--cache", str(cache)]
+    process = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 120
+    while not list(cache.rglob("output.pkl")) and time.monotonic() < deadline and process.poll() is None:
+        time.sleep(0.01)
+    os.kill(process.pid, signal.SIGKILL)
+    process.wait()
+    finished = len(list(cache.rglob("output.pkl")))
+    assert 1 <= finished < 16, "the process should have been killed part-way"
+    assert not (tmp_path / "out" / "episodes.csv").exists()
+    assert not [p for p in cache.rglob("*") if p.is_file() and ".pkl." in p.name]  # no half-written entries
+    done = arena(*args[3:])
+    assert done.returncode == 0, done.stderr
+    assert f"16 cells ({finished} from the cache)" in done.stdout
+    assert len(pd.read_csv(tmp_path / "out" / "episodes.csv")) == 16 * 2500
+
+
+def test_crossplay_on_a_dask_cluster_matches_local_processes(zoo, tmp_path) -> None:
+    distributed = pytest.importorskip("distributed")
+    common = ["crossplay", "--envs", "keep-away", "--population", str(zoo), "--configs", "40"]
+    local = arena(*common, "--out", str(tmp_path / "local"), "--cache", str(tmp_path / "cache-local"))
+    assert local.returncode == 0, local.stderr
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
+                                  protocol="tcp") as cluster:
+        done = arena(*common, "--backend", "dask", "--scheduler", cluster.scheduler_address, "--out",
+                     str(tmp_path / "dask"), "--cache", str(tmp_path / "cache-dask"))
+        assert done.returncode == 0, done.stderr
+    pd.testing.assert_frame_equal(pd.read_csv(tmp_path / "dask" / "episodes.csv"),
+                                  pd.read_csv(tmp_path / "local" / "episodes.csv"))
+
+
+def test_disrupt_trains_against_frozen_teams_and_writes_curves(zoo, tmp_path) -> None:
+    out = tmp_path / "out"
+    done = arena("disrupt", "--victim", "m3ddpg", "--population", str(zoo), "--envs", "keep-away", "--seeds",
+                 "0,1", "--jobs", "2", "--out", str(out), "--cache", str(tmp_path / "cache"), *TINY_DISRUPT)
+    assert done.returncode == 0, done.stderr
+    curves = pd.read_csv(out / "curves.csv")
+    assert set(curves.victim_algo) == {"m3ddpg"} and set(curves.disruptor_seed) == {0, 1}
+    assert sorted(curves[curves.disruptor_seed == 0].episode) == [0, 100, 200, 300]
+    final = pd.read_csv(out / "final.csv")
+    assert len(final) == 2 and set(final.final_configs) == {2500}
+    assert len(pd.read_csv(out / "final_episodes.csv")) == 2 * 2500
+    disruptors = sorted((out / "disruptors" / "keep-away").glob("m3ddpg-*/seed-*"))
+    assert [d.name for d in disruptors] == ["seed-0", "seed-1"]
+    # a victim given as a path; the disruptor checkpoints are themselves loadable populations
+    by_path = arena("disrupt", "--victim", str(zoo / "keep-away-maddpg"), "--seeds", "0", "--out",
+                    str(tmp_path / "by-path"), "--cache", str(tmp_path / "cache"), *TINY_DISRUPT)
+    assert by_path.returncode == 0, by_path.stderr
+    assert set(pd.read_csv(tmp_path / "by-path" / "curves.csv").victim_algo) == {"maddpg"}
+    crossed = arena("crossplay", "--envs", "keep-away", "--population", str(disruptors[0]), "--configs", "10",
+                    "--out", str(tmp_path / "x"), "--cache", str(tmp_path / "cache"))
+    assert crossed.returncode == 0, crossed.stderr
+    assert set(pd.read_csv(tmp_path / "x" / "episodes.csv").adversary_algo) == {"ddpg"}
+
+
+@pytest.mark.parametrize("case", ["unknown-env", "missing-checkpoint", "corrupt-meta", "corrupt-weights",
+                                  "other-scenario", "wrong-shape", "unknown-victim", "victim-not-in-population",
+                                  "out-is-file", "bad-configs", "dask-without-scheduler"])
+def test_bad_input_is_one_line_and_leaves_results_alone(case, zoo, tmp_path) -> None:
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "episodes.csv").write_text("earlier results\n")
+    common = ["--out", str(out), "--cache", str(tmp_path / "cache")]
+    broken = tmp_path / "broken"
+    if case in ("corrupt-meta", "corrupt-weights", "wrong-shape"):
+        make_checkpoint(broken, "keep-away")
+    if case == "unknown-env":
+        done, expect = arena("crossplay", "--envs", "tag", "--population", str(zoo), *common), ["unknown scenario"]
+    elif case == "missing-checkpoint":
+        done, expect = arena("crossplay", "--population", str(tmp_path / "nope"), *common), ["does not exist"]
+    elif case == "corrupt-meta":
+        (broken / "meta.json").write_text("{ not json")
+        done, expect = arena("crossplay", "--envs", "keep-away", "--population", str(broken), *common), \
+            ["meta.json", "not valid JSON"]
+    elif case == "corrupt-weights":
+        weights = broken / "weights.safetensors"
+        weights.write_bytes(weights.read_bytes()[:-7] + b"garbage")
+        done, expect = arena("crossplay", "--envs", "keep-away", "--population", str(broken), *common), \
+            ["weights.safetensors", "sha256"]
+    elif case == "other-scenario":
+        done, expect = arena("crossplay", "--envs", "predator-prey", "--population", str(zoo), *common), \
+            ["no team for predator-prey"]
+    elif case == "wrong-shape":
+        meta = json.loads((broken / "meta.json").read_text())
+        meta["agents"][1]["obs_dim"] = 7
+        (broken / "meta.json").write_text(json.dumps(meta))
+        done, expect = arena("crossplay", "--envs", "keep-away", "--population", str(broken), *common), \
+            ["agent_0", "sizes"]
+    elif case == "unknown-victim":
+        done, expect = arena("disrupt", "--victim", "qmix", "--population", str(zoo), *common), ["unknown victim"]
+    elif case == "victim-not-in-population":
+        done, expect = arena("disrupt", "--victim", "ddpg", "--envs", "keep-away", "--population", str(zoo),
+                             *common), ["normal team is ddpg", "keep-away"]
+    elif case == "out-is-file":
+        done, expect = arena("crossplay", "--envs", "keep-away", "--population", str(zoo), "--out",
+                             str(out / "episodes.csv")), ["is a file"]
+    elif case == "bad-configs":
+        done, expect = arena("crossplay", "--configs", "0", "--population", str(zoo), *common), ["between 1 and 2500"]
+    else:
+        done, expect = arena("crossplay", "--backend", "dask", "--population", str(zoo), *common), ["--scheduler"]
+    assert_one_line_error(done, *expect)
+    assert (out / "episodes.csv").read_text() == "earlier results\n"
+    assert sorted(p.name for p in out.iterdir()) == ["episodes.csv"]
