@@ -17,7 +17,7 @@ import json
 import platform
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import torch
@@ -237,6 +237,17 @@ class Run:
                 rows = [{k: float(v) if any(c in v for c in ".einf") else int(v) for k, v in row.items()}
                         for row in csv.DictReader(handle)]
             self.curve = [row for row in rows if row["episodes"] <= self.episodes]
+
+
+def untrained_checkpoint(directory: str | Path, scenario: str, normal_algo: str = "maddpg",
+                         adversary_algo: str | None = None, seed: int = 0) -> Path:
+    """A checkpoint of freshly initialised actors, written as a trained one would be: a random-policy baseline
+    for populations, and the cheapest real checkpoint for tests and benchmarks."""
+    config = TrainConfig(scenario, normal_algo=normal_algo, adversary_algo=adversary_algo or normal_algo,
+                         seed=seed, episodes=1, hp=replace(Hyperparameters(), buffer_size=16))
+    run = Run(config)
+    write_checkpoint(Path(directory), run.learner.actor_tensors(), run.meta())
+    return Path(directory)
 
 
 def write_curve(out: Path, rows: list[dict[str, float]]) -> None:

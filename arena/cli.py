@@ -263,6 +263,7 @@ SchedulerOption = Annotated[str | None, typer.Option("--scheduler", help="Addres
 CacheOption = Annotated[Path, typer.Option("--cache", help="Folder of finished cells and runs, keyed by their "
                                                            "content; re-runs skip what is there.")]
 ForceOption = Annotated[bool, typer.Option("--force", help="Recompute everything, ignoring the cache.")]
+ReportOption = Annotated[bool, typer.Option(help="Write the tables, figures and REPORT.md into OUT/report.")]
 
 
 def load_teams(population: list[Path] | None, scenarios: list[str]) -> dict[str, list[object]]:
@@ -340,6 +341,7 @@ def crossplay(
     force: ForceOption = False,
     profile: Annotated[str, typer.Option(help="World: mpe2 or mpe-2018.")] = "mpe2",
     device: Annotated[str, typer.Option(help="cpu or cuda.")] = "cpu",
+    report: ReportOption = True,
 ) -> None:
     """Every normal team of the population against every adversary team, per scenario (the paper's Figure 2).
 
@@ -398,6 +400,8 @@ def crossplay(
     print_algorithm_table(algorithm_table(matrix), f"Cross-play: mean normal-team return over {configs} "
                                                    "configurations")
     typer.echo(f"{len(cells)} cells ({counts['cached']} from the cache) -> {out}")
+    if report:
+        make_report([out], out / "report")
 
 
 def resolve_victims(victim: str, envs: str | None, population: list[Path] | None) -> list[object]:
@@ -463,6 +467,7 @@ def disrupt(
     force: ForceOption = False,
     profile: Annotated[str, typer.Option(help="World: mpe2 or mpe-2018.")] = "mpe2",
     device: Annotated[str, typer.Option(help="cpu or cuda.")] = "cpu",
+    report: ReportOption = True,
 ) -> None:
     """Freeze a victim's normal team and train disruptive DDPG adversaries on minus its reward (Figure 3).
 
@@ -557,6 +562,8 @@ def disrupt(
                out / "run.json")
     print_disruption_table(summary)
     typer.echo(f"{len(results)} disruptor runs ({cached_runs} from the cache) -> {out}")
+    if report:
+        make_report([out], out / "report")
 
 
 def print_disruption_table(summary: object) -> None:
@@ -582,6 +589,30 @@ def print_algorithm_table(table: object, title: str) -> None:
         shown.add_row(row.env, row.normal_algo, row.adversary_algo, f"{row.normal_reward:.3f}",
                       f"{row.adversary_reward:.3f}", str(row.cells))
     console().print(shown)
+
+
+def make_report(runs: list[Path], out: Path) -> None:
+    from results.loading import ReportError
+    from results.report import write_report
+
+    try:
+        files = write_report(runs, out)
+    except ReportError as error:
+        fail(str(error))
+    typer.echo(f"report: {len(files)} files -> {out / 'REPORT.md'}")
+
+
+@app.command()
+def report(
+    runs: Annotated[list[Path], typer.Argument(help="Cross-play, disruption or training run directories (or "
+                                                    "folders of them).")],
+    out: Annotated[Path | None, typer.Option(help="Report folder (default: the first run's report/).")] = None,
+) -> None:
+    """Tables (CSV, Markdown, LaTeX), Figure-2/3 style plots (PNG, PDF) and REPORT.md from finished runs."""
+    target = out if out is not None else runs[0] / "report"
+    if target.exists() and not target.is_dir():
+        fail(f"--out {target} is a file, not a directory")
+    make_report(runs, writable_directory(target))
 
 
 def main() -> None:

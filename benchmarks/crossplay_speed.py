@@ -21,29 +21,18 @@ import os
 import platform
 import tempfile
 import time
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from agents.checkpoint import write_checkpoint
-from agents.learner import Hyperparameters
-from agents.training import Run, TrainConfig
+from agents.training import untrained_checkpoint
 from arena.configs import SET_SIZE
 from arena.envs import MAX_CYCLES
 from arena.scenarios import parse_list
 from tournaments.evaluation import EvaluationSettings, evaluate
 from tournaments.population import Member, load_population
 from tournaments.reference import reference_evaluate
-
-
-def untrained(directory: Path, scenario: str, seed: int) -> Path:
-    """A freshly initialised checkpoint, written as `arena train` writes one (no replay memory to speak of)."""
-    config = TrainConfig(scenario, seed=seed, episodes=1, hp=replace(Hyperparameters(), buffer_size=16))
-    run = Run(config)
-    write_checkpoint(directory, run.learner.actor_tensors(), run.meta())
-    return directory
 
 
 def time_evaluate(name: str, normal: Member, adversary: Member, repeats: int) -> float:
@@ -79,8 +68,8 @@ def main() -> None:
           f"{'max |diff|':>11}")
     with tempfile.TemporaryDirectory() as folder:
         for name in parse_list(args.envs):
-            normal, adversary = load_population([untrained(Path(folder) / f"{name}-1", name, 1),
-                                                 untrained(Path(folder) / f"{name}-2", name, 2)])
+            normal, adversary = load_population([untrained_checkpoint(Path(folder) / f"{name}-1", name, seed=1),
+                                                 untrained_checkpoint(Path(folder) / f"{name}-2", name, seed=2)])
             batched = time_evaluate(name, normal, adversary, args.repeats)
             teams = normal.team("normal"), adversary.team("adversary")
             start = time.perf_counter()

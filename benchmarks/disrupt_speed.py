@@ -17,27 +17,17 @@ import os
 import platform
 import tempfile
 import time
-from dataclasses import replace
 from pathlib import Path
 
 import torch
 
-from agents.checkpoint import Checkpoint, write_checkpoint
-from agents.learner import Hyperparameters
-from agents.training import Run, TrainConfig
+from agents.checkpoint import Checkpoint
+from agents.training import untrained_checkpoint
 from arena.configs import SET_SIZE
 from arena.envs import MAX_CYCLES
 from arena.scenarios import parse_list
 from tournaments.disruption import Disruptor, DisruptSettings, run_key, train_disruptor
 from tournaments.population import load_population
-
-
-def untrained(directory: Path, scenario: str, seed: int) -> Path:
-    """A freshly initialised checkpoint, written as `arena train` writes one (no replay memory to speak of)."""
-    config = TrainConfig(scenario, seed=seed, episodes=1, hp=replace(Hyperparameters(), buffer_size=16))
-    run = Run(config)
-    write_checkpoint(directory, run.learner.actor_tensors(), run.meta())
-    return directory
 
 
 def evaluation_seconds(victim: Checkpoint, seed: int, settings: DisruptSettings, repeats: int = 3) -> float:
@@ -68,7 +58,7 @@ def main() -> None:
           f"{'eval share':>10}")
     with tempfile.TemporaryDirectory() as folder:
         for name in parse_list(args.envs):
-            (victim,) = load_population([untrained(Path(folder) / name, name, 1)])
+            (victim,) = load_population([untrained_checkpoint(Path(folder) / name, name, seed=1)])
             one_evaluation = evaluation_seconds(victim.checkpoint, args.seed, settings)
             start = time.perf_counter()
             result = train_disruptor(run_key(victim, args.seed, settings), victim.checkpoint)

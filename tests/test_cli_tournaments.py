@@ -13,7 +13,7 @@ import time
 import pandas as pd
 import pytest
 
-from tests.checkpoints import make_checkpoint
+from agents.training import untrained_checkpoint
 
 TINY_DISRUPT = ["--episodes", "300", "--eval-every", "100", "--num-envs", "50", "--learning-starts", "2000",
                 "--batch-size", "128", "--buffer-size", "20000"]
@@ -37,8 +37,8 @@ def assert_one_line_error(done: subprocess.CompletedProcess, *fragments: str) ->
 def zoo(tmp_path_factory):
     root = tmp_path_factory.mktemp("zoo")
     for scenario in ("keep-away", "physical-deception"):
-        make_checkpoint(root / f"{scenario}-maddpg", scenario, "maddpg", seed=0)
-        make_checkpoint(root / f"{scenario}-m3ddpg", scenario, "m3ddpg", seed=1)
+        untrained_checkpoint(root / f"{scenario}-maddpg", scenario, "maddpg", seed=0)
+        untrained_checkpoint(root / f"{scenario}-m3ddpg", scenario, "m3ddpg", seed=1)
     return root
 
 
@@ -65,7 +65,7 @@ def test_crossplay_writes_tables_and_a_rerun_comes_from_the_cache(zoo, tmp_path)
 def test_a_killed_crossplay_resumes_without_redoing_finished_cells(tmp_path) -> None:
     zoo = tmp_path / "zoo"
     for seed in range(4):
-        make_checkpoint(zoo / f"pp-{seed}", "predator-prey", "maddpg", seed=seed)
+        untrained_checkpoint(zoo / f"pp-{seed}", "predator-prey", "maddpg", seed=seed)
     cache = tmp_path / "cache"
     args = [sys.executable, "-m", "arena.cli", "crossplay", "--envs", "predator-prey", "--population", str(zoo),
             "--jobs", "1", "--out", str(tmp_path / "out"), "--cache", str(cache)]
@@ -86,7 +86,8 @@ def test_a_killed_crossplay_resumes_without_redoing_finished_cells(tmp_path) -> 
 
 
 def test_crossplay_on_a_dask_cluster_matches_local_processes(zoo, tmp_path) -> None:
-    distributed = pytest.importorskip("distributed")
+    import distributed
+
     common = ["crossplay", "--envs", "keep-away", "--population", str(zoo), "--configs", "40"]
     local = arena(*common, "--out", str(tmp_path / "local"), "--cache", str(tmp_path / "cache-local"))
     assert local.returncode == 0, local.stderr
@@ -133,7 +134,7 @@ def test_bad_input_is_one_line_and_leaves_results_alone(case, zoo, tmp_path) -> 
     common = ["--out", str(out), "--cache", str(tmp_path / "cache")]
     broken = tmp_path / "broken"
     if case in ("corrupt-meta", "corrupt-weights", "wrong-shape"):
-        make_checkpoint(broken, "keep-away")
+        untrained_checkpoint(broken, "keep-away")
     if case == "unknown-env":
         done, expect = arena("crossplay", "--envs", "tag", "--population", str(zoo), *common), ["unknown scenario"]
     elif case == "missing-checkpoint":

@@ -8,7 +8,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from tests.checkpoints import make_checkpoint
+from agents.training import untrained_checkpoint
 from tournaments.crossplay import algorithm_table, crossplay, matrix_table, plan
 from tournaments.evaluation import EvaluationSettings, evaluate
 from tournaments.population import PopulationError, default_population, find_checkpoints, load_population, require_teams
@@ -18,11 +18,11 @@ from tournaments.population import PopulationError, default_population, find_che
 def zoo(tmp_path_factory):
     """Two keep-away and two predator-prey checkpoints of different algorithms, as a folder of runs."""
     root = tmp_path_factory.mktemp("zoo")
-    make_checkpoint(root / "ka-maddpg-s0", "keep-away", "maddpg", seed=0)
-    make_checkpoint(root / "ka-m3ddpg-s1", "keep-away", "m3ddpg", seed=1)
-    make_checkpoint(root / "pp-maddpg-s0", "predator-prey", "maddpg", seed=0)
-    make_checkpoint(root / "pp-m3ddpg-s1", "predator-prey", "m3ddpg", "ddpg", seed=1)
-    make_checkpoint(root / "pp-m3ddpg-s1" / "intermediate" / "episode-0000100", "predator-prey", "m3ddpg", seed=9)
+    untrained_checkpoint(root / "ka-maddpg-s0", "keep-away", "maddpg", seed=0)
+    untrained_checkpoint(root / "ka-m3ddpg-s1", "keep-away", "m3ddpg", seed=1)
+    untrained_checkpoint(root / "pp-maddpg-s0", "predator-prey", "maddpg", seed=0)
+    untrained_checkpoint(root / "pp-m3ddpg-s1", "predator-prey", "m3ddpg", "ddpg", seed=1)
+    untrained_checkpoint(root / "pp-m3ddpg-s1" / "intermediate" / "episode-0000100", "predator-prey", "m3ddpg", seed=9)
     return root
 
 

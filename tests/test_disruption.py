@@ -10,7 +10,7 @@ import torch
 
 from agents.checkpoint import load_checkpoint
 from agents.learner import Hyperparameters
-from tests.checkpoints import make_checkpoint
+from agents.training import untrained_checkpoint
 from tournaments.disruption import (
     Disruptor,
     DisruptSettings,
@@ -27,7 +27,7 @@ FAST = replace(Hyperparameters(), learning_starts=5000, batch_size=256, buffer_s
 
 
 def victim(tmp_path, scenario, algo="maddpg"):
-    return load_population([make_checkpoint(tmp_path / scenario, scenario, algo)])[0]
+    return load_population([untrained_checkpoint(tmp_path / scenario, scenario, algo)])[0]
 
 
 def test_convergence_rule() -> None:

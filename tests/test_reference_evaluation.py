@@ -8,20 +8,22 @@ import numpy as np
 import pytest
 import torch
 
+from agents.training import untrained_checkpoint
 from arena.scenarios import NAMES
-from tests.checkpoints import make_checkpoint
 from tournaments.evaluation import EpisodeReturns, EvaluationSettings, evaluate
 from tournaments.population import Member, load_population
 from tournaments.reference import reference_evaluate
 
-COUNT = 20
+COUNT = 20  # sampled float64, the main comparison
+SHORT = 10  # deterministic and float32: the reference costs about 40 ms per configuration
 FLOAT64_ATOL = 1e-6
 # float32 engine (physics, rewards, policies) against mpe2's float64 physics with float32 policies. Measured on
-# these checkpoints: at most 3.2e-5 over the first 100 configurations (predator-prey; about 1e-5 elsewhere) on
-# returns of 10 to 110, i.e. a few float32 ulps of the return after 25 chaotic steps. Against a float64
-# evaluation the float32 one stays under 5e-4 on all 2500 configurations of every scenario for three pairs of
-# checkpoints, with no catch or contact flipped. 1e-4 leaves a 3x margin on the configurations tested here and
-# is still far below what a wrong noise row, agent or step would change (differences of order 1, see below).
+# these checkpoints over the first 100 configurations, sampled and deterministic: at most 3.2e-5 (predator-prey;
+# about 1e-5 elsewhere) on returns of magnitude 10 to 110, i.e. a few float32 ulps of the return after 25 steps
+# of contacts. The tail is wider over the whole set (1.9e-4 on keep-away's 2500 configurations; float32 against
+# float64 evaluation under 5e-4 on all 2500 of every scenario for three pairs of checkpoints, no catch flipped),
+# so 1e-4 holds for the first configurations tested here with a 3x margin, not for any configuration. It is
+# still far below what another noise stream changes (over 0.1, checked below).
 FLOAT32_ATOL = 1e-4
 
 
@@ -30,8 +32,8 @@ def pairs(tmp_path_factory) -> dict[str, tuple[Member, Member]]:
     root = tmp_path_factory.mktemp("reference")
     made = {}
     for name in NAMES:
-        first = make_checkpoint(root / f"{name}-1", name, "maddpg", seed=1)
-        second = make_checkpoint(root / f"{name}-2", name, "m3ddpg", seed=2)
+        first = untrained_checkpoint(root / f"{name}-1", name, "maddpg", seed=1)
+        second = untrained_checkpoint(root / f"{name}-2", name, "m3ddpg", seed=2)
         made[name] = tuple(load_population([first, second]))
     return made
 
@@ -42,15 +44,16 @@ def teams(pair: tuple[Member, Member], dtype: str) -> tuple:
 
 @pytest.fixture(scope="module")
 def reference(pairs):
-    """reference(name, deterministic, dtype): the reference returns on the first COUNT configurations, each
-    computed once per module (they are the slow part)."""
+    """reference(name, count, deterministic, dtype): the reference returns on the first `count` configurations,
+    each computed once per module (they are the slow part)."""
     done = {}
 
-    def get(name: str, deterministic: bool = False, dtype: str = "float64") -> EpisodeReturns:
-        if (name, deterministic, dtype) not in done:
-            done[name, deterministic, dtype] = reference_evaluate(name, *teams(pairs[name], dtype), COUNT,
-                                                                  deterministic=deterministic, dtype=dtype)
-        return done[name, deterministic, dtype]
+    def get(name: str, count: int, deterministic: bool = False, dtype: str = "float64") -> EpisodeReturns:
+        key = name, count, deterministic, dtype
+        if key not in done:
+            done[key] = reference_evaluate(name, *teams(pairs[name], dtype), count, deterministic=deterministic,
+                                           dtype=dtype)
+        return done[key]
 
     return get
 
@@ -66,18 +69,18 @@ def largest_difference(a: EpisodeReturns, b: EpisodeReturns) -> float:
     return float(max(np.abs(a.normal - b.normal).max(), np.abs(a.adversary - b.adversary).max()))
 
 
-@pytest.mark.parametrize("deterministic", [False, True], ids=["sampled", "deterministic"])
+@pytest.mark.parametrize(("deterministic", "count"), [(False, COUNT), (True, SHORT)], ids=["sampled", "deterministic"])
 @pytest.mark.parametrize("name", NAMES)
-def test_float64_equals_reference(pairs, reference, name: str, deterministic: bool) -> None:
-    settings = EvaluationSettings(count=COUNT, deterministic=deterministic, dtype="float64")
+def test_float64_equals_reference(pairs, reference, name: str, deterministic: bool, count: int) -> None:
+    settings = EvaluationSettings(count=count, deterministic=deterministic, dtype="float64")
     assert_returns_close(evaluate(name, *teams(pairs[name], "float64"), settings),
-                         reference(name, deterministic), FLOAT64_ATOL, name)
+                         reference(name, count, deterministic), FLOAT64_ATOL, name)
 
 
 @pytest.mark.parametrize("name", NAMES)
 def test_float32_tracks_reference(pairs, reference, name: str) -> None:
-    assert_returns_close(evaluate(name, *teams(pairs[name], "float32"), EvaluationSettings(count=COUNT)),
-                         reference(name, dtype="float32"), FLOAT32_ATOL, name)
+    assert_returns_close(evaluate(name, *teams(pairs[name], "float32"), EvaluationSettings(count=SHORT)),
+                         reference(name, SHORT, dtype="float32"), FLOAT32_ATOL, name)
 
 
 @pytest.mark.parametrize("name", NAMES)
@@ -86,5 +89,7 @@ def test_comparison_can_fail(pairs, reference, name: str) -> None:
     by far more than either tolerance."""
     other_noise = evaluate(name, *teams(pairs[name], "float64"),
                            EvaluationSettings(count=COUNT, noise_seed=1, dtype="float64"))
-    assert largest_difference(other_noise, reference(name)) > 1000 * FLOAT32_ATOL
-    assert largest_difference(reference(name, deterministic=True), reference(name)) > 1000 * FLOAT32_ATOL
+    assert largest_difference(other_noise, reference(name, COUNT)) > 1000 * FLOAT32_ATOL
+    sampled = reference(name, COUNT)
+    short = type(sampled)(sampled.config[:SHORT], sampled.normal[:SHORT], sampled.adversary[:SHORT])
+    assert largest_difference(reference(name, SHORT, deterministic=True), short) > 1000 * FLOAT32_ATOL

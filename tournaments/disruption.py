@@ -265,6 +265,7 @@ def curves_table(victims: dict[tuple[str, str, int], Member], results: dict[tupl
         frame.insert(1, "victim_checkpoint", victim.label)
         frame.insert(2, "victim_algo", victim.algorithm("normal"))
         frame.insert(3, "disruptor_seed", job_id[2])
+        frame.insert(4, "victim_sha256", victim.sha256)
         frames.append(frame)
     return pd.concat(frames, ignore_index=True)
 

@@ -66,7 +66,7 @@ class EvaluationSettings:
 
 
 @lru_cache(maxsize=8)
-def _uniforms(scenario: str, noise_seed: int) -> Tensor:
+def uniforms(scenario: str, noise_seed: int) -> Tensor:
     spec = get(scenario)
     generator = torch.Generator().manual_seed(noise_seed)
     # drawn in float64 once, so float32 and float64 evaluations see the same noise up to rounding
@@ -77,7 +77,7 @@ def _uniforms(scenario: str, noise_seed: int) -> Tensor:
 def gumbel_noise(scenario: str, noise_seed: int, lo: int, hi: int, dtype: torch.dtype,
                  device: torch.device) -> Tensor:
     """-log(-log U) for configurations lo..hi-1, laid out (steps, N, B, A) for the stacked logits."""
-    u = _uniforms(get(scenario).name, noise_seed)[lo:hi].permute(1, 2, 0, 3)
+    u = uniforms(get(scenario).name, noise_seed)[lo:hi].permute(1, 2, 0, 3)
     return (-torch.log(-torch.log(u))).to(dtype=dtype, device=device).contiguous()
 
 

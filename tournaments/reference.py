@@ -21,7 +21,7 @@ from agents.learner import softmax
 from arena.configs import SET_SIZE, load
 from arena.envs import MAX_CYCLES
 from arena.scenarios import get
-from tournaments.evaluation import EpisodeReturns, Team, _uniforms
+from tournaments.evaluation import EpisodeReturns, Team, uniforms
 
 
 @contextmanager
@@ -72,7 +72,7 @@ def reference_evaluate(scenario: str, normal_team: Team, adversary_team: Team, c
     with _float64_actions_allowed(), torch.no_grad():
         for c in range(count):
             obs = observations(impose(env, configs, c))
-            gumbel = -torch.log(-torch.log(_uniforms(spec.name, noise_seed)[c]))  # (steps, N, A)
+            gumbel = -torch.log(-torch.log(uniforms(spec.name, noise_seed)[c]))  # (steps, N, A)
             returns = dict.fromkeys(agents, 0.0)
             for t in range(MAX_CYCLES):
                 actions = {}

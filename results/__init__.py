@@ -1,0 +1,1 @@
+"""Statistics, tables and figures for papers, from cross-play and disruption results."""

@@ -1,0 +1,157 @@
+"""Reading run directories for a report: cross-play runs (`episodes.csv`), disruption runs (`curves.csv`,
+`final.csv`) and training runs (`curve.csv` beside a checkpoint), validated so a damaged file is named, not
+half-read. Several runs of one kind are combined; a result that appears twice (the same checkpoints' weights on
+the same configuration) is counted once."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+EPISODES = "episodes.csv"
+CURVES = "curves.csv"
+FINAL = "final.csv"
+TRAINING_CURVE = "curve.csv"
+RUN = "run.json"
+# settings that must agree between combined cross-play runs, or their numbers mean different things
+COMPARABLE = ("deterministic", "noise_seed", "profile")
+
+REQUIRED = {
+    EPISODES: ["env", "normal_checkpoint", "normal_algo", "adversary_checkpoint", "adversary_algo", "config",
+               "normal_reward", "adversary_reward", "normal_sha256", "adversary_sha256"],
+    CURVES: ["env", "victim_checkpoint", "victim_algo", "disruptor_seed", "victim_sha256", "episode",
+             "normal_reward"],
+    FINAL: ["env", "victim_checkpoint", "victim_algo", "disruptor_seed", "victim_sha256", "episodes",
+            "initial_normal_reward", "final_normal_reward", "gap"],
+    TRAINING_CURVE: ["episodes", "reward_normal_team", "reward_adversary_team"],
+}
+SKIPPED = {"report", "disruptors", "intermediate", "cache"}
+
+
+class ReportError(ValueError):
+    """Run directories that cannot be reported on: missing, malformed or inconsistent result files."""
+
+
+@dataclass
+class Results:
+    episodes: pd.DataFrame | None = None  # cross-play, one row per cell and configuration
+    curves: pd.DataFrame | None = None  # disruption learning curves
+    final: pd.DataFrame | None = None  # disruption, one row per run
+    training: pd.DataFrame | None = None  # `arena train` curves, one row per logged point and checkpoint
+    runs: list[dict[str, Any]] = field(default_factory=list)  # provenance: path, kind, run.json
+
+
+def read_csv(path: Path) -> pd.DataFrame:
+    try:
+        frame = pd.read_csv(path)
+    except (OSError, ValueError, pd.errors.ParserError) as error:
+        raise ReportError(f"{path}: not a readable CSV file ({error})") from None
+    missing = [column for column in REQUIRED[path.name] if column not in frame.columns]
+    if missing:
+        raise ReportError(f"{path}: missing columns {', '.join(missing)}")
+    numeric = [c for c in REQUIRED[path.name] if c.endswith(("reward", "gap", "episode", "episodes", "config"))]
+    bad = [c for c in numeric if not pd.api.types.is_numeric_dtype(frame[c])]
+    if bad:
+        raise ReportError(f"{path}: non-numeric values in {', '.join(bad)}")
+    return frame
+
+
+def read_json(path: Path) -> dict[str, Any]:
+    if not path.is_file():
+        return {}
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
+        raise ReportError(f"{path}: not valid JSON ({error})") from None
+    if not isinstance(data, dict):
+        raise ReportError(f"{path}: expected a JSON object")
+    return data
+
+
+def run_kind(directory: Path) -> str | None:
+    if (directory / EPISODES).is_file():
+        return "crossplay"
+    if (directory / CURVES).is_file() or (directory / FINAL).is_file():
+        return "disrupt"
+    if (directory / TRAINING_CURVE).is_file() and (directory / "meta.json").is_file():
+        return "train"
+    return None
+
+
+def find_runs(path: Path) -> list[Path]:
+    """`path` if it is a run directory, else every run directory below it."""
+    if not path.is_dir():
+        raise ReportError(f"{path} is not a directory" if path.exists() else f"{path} does not exist")
+    if run_kind(path):
+        return [path]
+    found = []
+    for candidate in sorted(p for p in path.rglob("*") if p.is_dir()):
+        if SKIPPED & set(candidate.relative_to(path).parts):
+            continue
+        if run_kind(candidate) and not any(parent in found for parent in candidate.parents):
+            found.append(candidate)
+    return found
+
+
+def _training_rows(directory: Path, label: str) -> pd.DataFrame:
+    meta = read_json(directory / "meta.json")
+    algorithms = {side: sorted({a.get("algorithm") for a in meta.get("agents", []) if a.get("role") == side})
+                  for side in ("normal", "adversary")}
+    curve = read_csv(directory / TRAINING_CURVE)
+    return pd.DataFrame({"env": meta.get("scenario", "unknown"), "checkpoint": label,
+                         "normal_algo": "/".join(map(str, algorithms["normal"])) or "unknown",
+                         "adversary_algo": "/".join(map(str, algorithms["adversary"])) or "unknown",
+                         "episodes": curve["episodes"], "reward_normal_team": curve["reward_normal_team"],
+                         "reward_adversary_team": curve["reward_adversary_team"]})
+
+
+def load_results(paths: list[Path]) -> Results:
+    """Every run under `paths`, combined by kind; ReportError naming the file on bad input."""
+    results = Results()
+    episodes, curves, finals, training = [], [], [], []
+    trained: set[str] = set()
+    for given in paths:
+        runs = find_runs(Path(given))
+        if not runs:
+            raise ReportError(f"no cross-play, disruption or training results under {given}")
+        for directory in runs:
+            kind = run_kind(directory)
+            provenance = read_json(directory / RUN)
+            results.runs.append({"path": str(directory), "kind": kind, "run": provenance})
+            if kind == "crossplay":
+                episodes.append(read_csv(directory / EPISODES))
+                # training curves of the population's checkpoints, where they were trained in place
+                for member in provenance.get("population", []):
+                    checkpoint = Path(str(member.get("checkpoint", "")))
+                    if (checkpoint / TRAINING_CURVE).is_file() and str(checkpoint) not in trained:
+                        trained.add(str(checkpoint))
+                        training.append(_training_rows(checkpoint, str(checkpoint)))
+            elif kind == "disrupt":
+                if (directory / CURVES).is_file():
+                    curves.append(read_csv(directory / CURVES))
+                if (directory / FINAL).is_file():
+                    finals.append(read_csv(directory / FINAL))
+            elif str(directory) not in trained:
+                trained.add(str(directory))
+                training.append(_training_rows(directory, str(directory)))
+    crossplay_settings = {json.dumps({k: run["run"].get("settings", {}).get(k) for k in COMPARABLE})
+                          for run in results.runs if run["kind"] == "crossplay"}
+    if len(crossplay_settings) > 1:
+        raise ReportError(f"the cross-play runs were evaluated with different settings ({', '.join(COMPARABLE)}); "
+                          "report them separately")
+    if episodes:
+        results.episodes = pd.concat(episodes, ignore_index=True).drop_duplicates(
+            ["env", "normal_sha256", "adversary_sha256", "config"], ignore_index=True)
+    if curves:
+        results.curves = pd.concat(curves, ignore_index=True).drop_duplicates(
+            ["env", "victim_sha256", "disruptor_seed", "episode"], ignore_index=True)
+    if finals:
+        results.final = pd.concat(finals, ignore_index=True).drop_duplicates(
+            ["env", "victim_sha256", "disruptor_seed"], ignore_index=True)
+    if training:
+        results.training = pd.concat(training, ignore_index=True)
+    return results

@@ -1,0 +1,161 @@
+"""`arena report`: the tables, figures and REPORT.md of one or more cross-play / disruption runs.
+
+Works on whatever the runs hold: a cross-play of some scenarios gives the cross-play tables and Figure 2 for
+those; a disruption run alone gives the robustness table and Figure 3; training curves are drawn where the
+population's checkpoints have them.
+"""
+
+from __future__ import annotations
+
+import platform
+import time
+from dataclasses import dataclass, field
+from importlib import metadata
+from pathlib import Path
+
+import pandas as pd
+
+from agents.checkpoint import atomic_write_bytes
+from results import figures, tables
+from results.labels import algorithm_label, scenario_label, scenario_order
+from results.loading import Results, load_results
+from results.statistics import CONFIDENCE, RESAMPLES, SEED
+
+PACKAGES = ("arena", "torch", "numpy", "pandas", "scipy", "matplotlib", "joblib", "mpe2", "pettingzoo")
+
+RULES = f"""\
+- **Rewards.** A team's reward is the mean over its members of their per-step rewards; an episode return sums 25
+  steps. In predator-prey the normal team is the three predators and the adversary is the prey.
+- **Confidence intervals.** {CONFIDENCE:.0%} percentile intervals from {RESAMPLES} bootstrap resamples (seed {SEED},
+  `scipy.stats.bootstrap`). Each resample draws, independently and with replacement, the normal seeds, the
+  adversary seeds and the configurations behind a number (victim seeds and disruptor seeds for disruption), and
+  recomputes the mean over the combinations drawn: seeds and configurations are both random draws, so both
+  count. A factor with one level (one seed) is not resampled; the tables give the counts.
+- **Normalised scores (Figure 2).** Per scenario, each (normal algorithm, adversary algorithm) cell's mean normal
+  reward x becomes (x - min) / (max - min), min and max over that scenario's cells, so every scenario spans
+  exactly 0..1 and higher is better for the normal team. The interval bounds go through the same map.
+- **Head-to-head.** The probability of improvement (as in rliable): P(X > Y), over pairs of an X normal seed and a
+  Y normal seed, against the same adversary checkpoint on the same configuration, ties counting one half.
+- **Actions.** Gumbel-softmax samples as in the original evaluation, from a noise stream fixed per configuration
+  (every cell sees the same noise), unless the run says `deterministic`.
+"""
+
+
+@dataclass
+class Report:
+    out: Path
+    sections: list[str] = field(default_factory=list)
+    files: list[Path] = field(default_factory=list)
+
+    def table(self, name: str, title: str, shown: pd.DataFrame, numbers: pd.DataFrame, note: str = "") -> None:
+        self.files += tables.write_table(shown, numbers, self.out / name, title)
+        text = f"### {title}\n\n{note + chr(10) + chr(10) if note else ''}{shown.to_markdown(index=False)}\n"
+        self.sections.append(text + f"\n([CSV]({name}.csv), [LaTeX]({name}.tex))\n")
+
+    def figure(self, paths: list[Path], title: str, caption: str) -> None:
+        self.files += paths
+        png = next(path for path in paths if path.suffix == ".png")
+        pdf = next(path for path in paths if path.suffix == ".pdf")
+        self.sections.append(f"### {title}\n\n![{title}]({png.name})\n\n{caption} ([PDF]({pdf.name}))\n")
+
+
+def crossplay_section(report: Report, episodes: pd.DataFrame) -> None:
+    report.sections.append("## Cross-play (Figure 2)\n")
+    matrix = tables.crossplay_matrix(episodes)
+    counts = ["normal_seeds", "adversary_seeds", "configs", "episodes"]
+    report.table("crossplay_matrix", "Mean normal-team return per algorithm pair",
+                 tables.display(matrix, {"normal_reward": "Normal return [95% CI]"}, counts), matrix)
+    scores = tables.normalised_scores(matrix)
+    report.table("normalised_scores", "Normalised scores (0-1 per scenario)",
+                 tables.display(scores, {"score": "Score [95% CI]"}, []), scores,
+                 "Min-max over each scenario's algorithm-level cells; see the rules below.")
+    report.figure(figures.figure2(scores, report.out / "figure2"), "Figure 2: cross-play",
+                  "Normalised score of the normal team, per scenario and (normal vs adversary) algorithms, with "
+                  f"{CONFIDENCE:.0%} CIs.")
+    duel = tables.head_to_head(episodes)
+    if len(duel):
+        report.table("head_to_head", "Head-to-head: probability that X's normal team beats Y's",
+                     tables.display(duel, {"probability": "P(X > Y) [95% CI]"},
+                                    ["x_seeds", "y_seeds", "adversaries", "configs"]), duel,
+                     "Against the same adversary checkpoint on the same configuration; 0.5 means no difference.")
+    per_checkpoint = (episodes.groupby(["env", "normal_checkpoint", "normal_algo", "adversary_checkpoint",
+                                        "adversary_algo"], as_index=False)["normal_reward"].mean())
+    for env in scenario_order(per_checkpoint["env"].unique()):
+        report.figure(figures.heatmap(per_checkpoint, env, report.out / f"heatmap_{env}"),
+                      f"Cross-play heat map: {scenario_label(env)}",
+                      "Mean normal-team return of every normal checkpoint (rows) against every adversary "
+                      "checkpoint (columns).")
+
+
+def disruption_section(report: Report, curves: pd.DataFrame | None, final: pd.DataFrame | None) -> None:
+    report.sections.append("## Disruptive adversaries (Figure 3)\n")
+    if final is not None:
+        robustness = tables.disruption_robustness(final)
+        report.table("disruption", "Normal-team return under disruption",
+                     tables.display(robustness, {"initial": "Episode 0 [95% CI]", "final": "Final [95% CI]",
+                                                 "gap": "Gap [95% CI]"},
+                                    ["victim_seeds", "disruptor_seeds", "episodes"]), robustness,
+                     "Before disruptor training, at its end (all 2500 configurations), and the drop between.")
+    if curves is not None:
+        bands = tables.curve_bands(curves)
+        report.figure(figures.figure3(bands, report.out / "figure3"), "Figure 3: against disruptive adversaries",
+                      "The frozen normal team's return against disruptor training episodes; bands are "
+                      f"{CONFIDENCE:.0%} CIs over victim and disruptor seeds.")
+
+
+def provenance_section(results: Results) -> str:
+    lines = ["## Provenance\n"]
+    for run in results.runs:
+        info = run["run"]
+        lines.append(f"- `{run['path']}` ({run['kind']})" + (f": `{' '.join(map(str, info['command']))}`"
+                                                             if info.get("command") else ""))
+        for key in ("finished", "code_version", "machine", "processor", "wall_time_s"):
+            if key in info:
+                lines.append(f"  - {key.replace('_', ' ')}: {info[key]}")
+        if info.get("settings"):
+            lines.append(f"  - settings: `{info['settings']}`")
+        for name, digest in info.get("configuration_sets", {}).items():
+            lines.append(f"  - configurations {name}: sha256 `{digest}`")
+    members = {(m["checkpoint"], m["sha256"], m.get("normal_algo"), m.get("adversary_algo"))
+               for run in results.runs for m in run["run"].get("population", [])}
+    victims = {(m["checkpoint"], m["sha256"], m.get("algo"), None)
+               for run in results.runs for m in run["run"].get("victims", [])}
+    if members or victims:
+        lines.append("\n| checkpoint | sha256 | normal | adversary |\n|---|---|---|---|")
+        for label, digest, normal, adversary in sorted(members | victims, key=str):
+            lines.append(f"| `{label}` | `{digest[:16]}` | {algorithm_label(normal) if normal else ''} | "
+                         f"{algorithm_label(adversary) if adversary else ''} |")
+    seeds = sorted({seed for run in results.runs for seed in run["run"].get("seeds", [])})
+    if seeds:
+        lines.append(f"\nDisruptor seeds: {', '.join(map(str, seeds))}.")
+    versions = []
+    for package in PACKAGES:
+        try:
+            versions.append(f"{package} {metadata.version(package)}")
+        except metadata.PackageNotFoundError:
+            continue
+    lines.append(f"\nReport made {time.strftime('%Y-%m-%d %H:%M:%S %Z')} on {platform.platform()} with Python "
+                 f"{platform.python_version()}; {', '.join(versions)}.")
+    return "\n".join(lines) + "\n"
+
+
+def write_report(paths: list[Path], out: Path) -> list[Path]:
+    """Read the runs at `paths` and write every table, figure and REPORT.md that they support into `out`."""
+    results = load_results(paths)
+    out.mkdir(parents=True, exist_ok=True)
+    report = Report(out)
+    if results.episodes is not None:
+        crossplay_section(report, results.episodes)
+    if results.curves is not None or results.final is not None:
+        disruption_section(report, results.curves, results.final)
+    if results.training is not None:
+        report.sections.append("## Training\n")
+        report.figure(figures.training_curves(results.training, out / "training_curves"), "Training curves",
+                      "Mean episode reward of each checkpoint's normal team during `arena train`.")
+    intro = ("# Robustness report\n\nResults of `arena` (robustness evaluation of multi-agent RL on the particle "
+             "worlds, after M3DDPG, Li et al. 2019): cross-play of trained teams in both roles over fixed start "
+             "configurations, and frozen normal teams against adversaries trained to disrupt them. Higher normal "
+             "returns are better for the normal team. 'Minimax' is M3DDPG, 'MA' is MADDPG.\n")
+    text = "\n".join([intro, *report.sections, "## How the numbers are made\n", RULES, provenance_section(results)])
+    atomic_write_bytes(out / "REPORT.md", text.encode())
+    return [*report.files, out / "REPORT.md"]

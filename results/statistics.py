@@ -1,0 +1,98 @@
+"""Interval estimates for crossed designs: seeds x seeds x configurations.
+
+A cross-play number is a mean over every (normal seed, adversary seed, configuration) combination, and all three
+are random draws: training seeds from their distribution, configurations from mpe2's reset distribution. Its
+confidence interval therefore comes from a bootstrap that resamples every factor independently (the
+"pigeonhole" bootstrap for crossed random effects, Owen 2007), done by `scipy.stats.bootstrap` with one sample of
+indices per factor: each resample draws normal seeds, adversary seeds and configurations with replacement and
+recomputes the mean over the combinations drawn. Intervals are percentile intervals (as rliable reports), from
+`RESAMPLES` resamples with the fixed seed `SEED`, so reports are deterministic. A factor observed at a single
+level (one seed) cannot be resampled; the interval then covers the other factors only, and the tables say how
+many seeds stand behind each number. Where some combinations are missing (NaN, e.g. a run that stopped early),
+means are over the combinations present, and a resample that drew none is left out of the interval.
+
+The same estimator gives rliable's probability of improvement: P(X > Y) is the mean, over pairs of an X seed and
+a Y seed and over shared adversaries and configurations, of 1[x > y] + 0.5 * 1[x = y].
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import stats
+
+RESAMPLES = 2000
+CONFIDENCE = 0.95
+SEED = 0
+BATCH = 100  # resamples per vectorised call: bounds memory at BATCH x (largest slice) floats
+
+
+@dataclass(frozen=True)
+class Estimate:
+    value: float
+    low: float
+    high: float
+
+
+def _counts(indices: np.ndarray, size: int) -> np.ndarray:
+    """(batch, n) resampled indices -> (batch, size) how often each level was drawn."""
+    batch = indices.shape[0]
+    flat = (indices + size * np.arange(batch)[:, None]).ravel()
+    return np.bincount(flat, minlength=batch * size).reshape(batch, size).astype(np.float64)
+
+
+def _weighted_mean(values: np.ndarray, present: np.ndarray, weights: list[np.ndarray]) -> np.ndarray:
+    """Per resample b: sum(values * prod_k w_k) / sum(present * prod_k w_k). The last axis (the largest, the
+    configurations, by convention) is contracted first, as one matrix product."""
+
+    def contract(array: np.ndarray) -> np.ndarray:
+        out = np.moveaxis(np.tensordot(array, weights[-1], axes=([-1], [1])), -1, 0)  # (b, n_1 .. n_k-1)
+        for axis_weights in reversed(weights[:-1]):
+            out = np.einsum("b...k,bk->b...", out, axis_weights)
+        return out
+
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return contract(values) / contract(present)
+
+
+def crossed_mean(values: np.ndarray) -> Estimate:
+    """The mean of `values`, one axis per random factor (NaN marks a combination not observed), with a
+    CONFIDENCE interval from the crossed bootstrap of the module docstring."""
+    values = np.asarray(values, dtype=np.float64)
+    present = ~np.isnan(values)
+    if not present.any():
+        raise ValueError("no observations to estimate from")
+    filled = np.where(present, values, 0.0)
+    point = float(filled.sum() / present.sum())
+    resampled = [axis for axis, size in enumerate(values.shape) if size > 1]
+    if not resampled:
+        return Estimate(point, point, point)
+    # singleton factors are fixed: fold them away so the statistic sees only the resampled axes
+    kept = tuple(slice(None) if axis in resampled else 0 for axis in range(values.ndim))
+    filled, present = filled[kept], present[kept].astype(np.float64)
+    sizes = filled.shape
+
+    def statistic(*indices: np.ndarray, axis: int = -1) -> np.ndarray:
+        weights = [_counts(np.asarray(index, dtype=np.int64), size) for index, size in zip(indices, sizes,
+                                                                                          strict=True)]
+        return _weighted_mean(filled, present, weights)
+
+    with warnings.catch_warnings():  # resamples that drew only missing combinations are undefined (NaN)
+        warnings.simplefilter("ignore", stats.DegenerateDataWarning)
+        result = stats.bootstrap(tuple(np.arange(size) for size in sizes), statistic, n_resamples=RESAMPLES,
+                                 batch=BATCH, vectorized=True, method="percentile", confidence_level=CONFIDENCE,
+                                 rng=np.random.default_rng(SEED))
+    # the percentile interval of the defined resamples (all of them when nothing is missing)
+    tail = (1 - CONFIDENCE) / 2 * 100
+    low, high = np.nanpercentile(result.bootstrap_distribution, [tail, 100 - tail])
+    return Estimate(point, float(low), float(high))
+
+
+def improvement_indicator(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """x (Sx, ...) and y (Sy, ...) scores on the same tasks -> (Sx, Sy, ...) of 1[x > y] + 0.5 * 1[x = y]
+    (NaN where either is missing); `crossed_mean` of it is the probability of improvement with its CI."""
+    x, y = np.asarray(x, dtype=np.float64)[:, None], np.asarray(y, dtype=np.float64)[None, :]
+    indicator = (x > y) + 0.5 * (x == y)
+    return np.where(np.isnan(x) | np.isnan(y), np.nan, indicator)

@@ -1,0 +1,149 @@
+"""The report's tables, computed from tidy results, and written as CSV, Markdown and LaTeX.
+
+Every estimate carries a 95% interval from `results.statistics.crossed_mean` (seeds and configurations resampled
+independently) and the counts behind it: normal and adversary seeds (checkpoints), and episodes.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from agents.checkpoint import atomic_write_bytes
+from results.labels import algorithm_label, algorithm_order, scenario_label, scenario_order
+from results.statistics import Estimate, crossed_mean, improvement_indicator
+
+
+def _ordered(frame: pd.DataFrame, algorithm_columns: list[str]) -> pd.DataFrame:
+    """Rows in the paper's scenario order, then algorithm order, whatever order the data came in."""
+    keys = {"env": {name: i for i, name in enumerate(scenario_order(frame["env"].unique()))}}
+    for column in algorithm_columns:
+        keys[column] = {name: i for i, name in enumerate(algorithm_order(frame[column].unique()))}
+    order = sorted(range(len(frame)), key=lambda i: tuple(keys[c][frame[c].iloc[i]] for c in keys))
+    return frame.iloc[order].reset_index(drop=True)
+
+
+def _cube(rows: pd.DataFrame, axes: list[str], value: str) -> np.ndarray:
+    """A tidy frame -> an array with one axis per factor in `axes` (NaN where a combination is missing)."""
+    series = rows.set_index(axes)[value]
+    if series.index.has_duplicates:
+        raise ValueError(f"duplicate results for the same {', '.join(axes)}")
+    levels = [sorted(rows[axis].unique()) for axis in axes]
+    full = series.reindex(pd.MultiIndex.from_product(levels, names=axes))
+    return full.to_numpy(dtype=np.float64).reshape([len(level) for level in levels])
+
+
+def _columns(prefix: str, estimate: Estimate) -> dict[str, float]:
+    return {prefix: estimate.value, f"{prefix}_low": estimate.low, f"{prefix}_high": estimate.high}
+
+
+def crossplay_matrix(episodes: pd.DataFrame) -> pd.DataFrame:
+    """Per scenario and (normal algorithm, adversary algorithm): the mean normal-team return over every normal
+    seed x adversary seed x configuration, its CI, and the counts behind it."""
+    rows = []
+    for (env, normal, adversary), cell in episodes.groupby(["env", "normal_algo", "adversary_algo"]):
+        cube = _cube(cell, ["normal_sha256", "adversary_sha256", "config"], "normal_reward")
+        rows.append({"env": env, "normal_algo": normal, "adversary_algo": adversary,
+                     **_columns("normal_reward", crossed_mean(cube)),
+                     "normal_seeds": cube.shape[0], "adversary_seeds": cube.shape[1], "configs": cube.shape[2],
+                     "episodes": int(np.isfinite(cube).sum())})
+    return _ordered(pd.DataFrame(rows), ["normal_algo", "adversary_algo"])
+
+
+def normalised_scores(matrix: pd.DataFrame) -> pd.DataFrame:
+    """Figure 2's 0-1 scores: per scenario, (x - min) / (max - min) over the algorithm-level cells' mean normal
+    rewards, so each scenario spans exactly 0..1; the CI bounds go through the same map (min and max fixed)."""
+    frames = []
+    for _, cells in matrix.groupby("env", sort=False):
+        low, high = cells["normal_reward"].min(), cells["normal_reward"].max()
+        span = high - low if high > low else np.nan  # a single cell has no range to normalise by
+        frames.append(pd.DataFrame({
+            "env": cells["env"], "normal_algo": cells["normal_algo"], "adversary_algo": cells["adversary_algo"],
+            "score": (cells["normal_reward"] - low) / span, "score_low": (cells["normal_reward_low"] - low) / span,
+            "score_high": (cells["normal_reward_high"] - low) / span, "raw_min": low, "raw_max": high}))
+    return pd.concat(frames, ignore_index=True)
+
+
+def head_to_head(episodes: pd.DataFrame) -> pd.DataFrame:
+    """Per scenario and ordered pair of normal algorithms (X before Y in algorithm order): the probability that
+    X's normal team scores above Y's against the same adversary on the same configuration (ties count half),
+    over every X seed x Y seed x adversary checkpoint x configuration, with its CI."""
+    rows = []
+    for env, games in episodes.groupby("env"):
+        algos = algorithm_order(games["normal_algo"].unique())
+        cubes = {algo: _cube(games[games.normal_algo == algo], ["normal_sha256", "adversary_sha256", "config"],
+                             "normal_reward") for algo in algos}
+        for i, x in enumerate(algos):
+            for y in algos[i + 1:]:
+                estimate = crossed_mean(improvement_indicator(cubes[x], cubes[y]))
+                rows.append({"env": env, "algo_x": x, "algo_y": y, **_columns("probability", estimate),
+                             "x_seeds": cubes[x].shape[0], "y_seeds": cubes[y].shape[0],
+                             "adversaries": cubes[x].shape[1], "configs": cubes[x].shape[2]})
+    columns = ["env", "algo_x", "algo_y", "probability", "probability_low", "probability_high", "x_seeds",
+               "y_seeds", "adversaries", "configs"]
+    return _ordered(pd.DataFrame(rows, columns=columns), ["algo_x", "algo_y"]) if rows else pd.DataFrame(
+        columns=columns)
+
+
+def disruption_robustness(final: pd.DataFrame) -> pd.DataFrame:
+    """Per scenario and victim algorithm: the frozen normal team's reward before disruptor training (episode 0),
+    at the end, and the gap, each with a CI over victim seeds x disruptor seeds."""
+    rows = []
+    for (env, victim), runs in final.groupby(["env", "victim_algo"]):
+        entry: dict[str, object] = {"env": env, "victim_algo": victim}
+        for column, name in (("initial_normal_reward", "initial"), ("final_normal_reward", "final"),
+                             ("gap", "gap")):
+            entry.update(_columns(name, crossed_mean(_cube(runs, ["victim_sha256", "disruptor_seed"], column))))
+        entry.update({"victim_seeds": runs["victim_sha256"].nunique(),
+                      "disruptor_seeds": runs["disruptor_seed"].nunique(), "runs": len(runs),
+                      "episodes": int(runs["episodes"].max())})
+        rows.append(entry)
+    return _ordered(pd.DataFrame(rows), ["victim_algo"])
+
+
+def curve_bands(curves: pd.DataFrame) -> pd.DataFrame:
+    """Figure 3's lines: per scenario, victim algorithm and episode, the mean normal reward over runs with a CI
+    over victim seeds x disruptor seeds (runs that stopped early drop out of later points)."""
+    rows = []
+    for (env, victim, episode), points in curves.groupby(["env", "victim_algo", "episode"]):
+        estimate = crossed_mean(_cube(points, ["victim_sha256", "disruptor_seed"], "normal_reward"))
+        rows.append({"env": env, "victim_algo": victim, "episode": episode, "mean": estimate.value,
+                     "low": estimate.low, "high": estimate.high, "runs": len(points)})
+    return pd.DataFrame(rows)
+
+
+# ---- writing -----------------------------------------------------------------------------------------------
+
+
+def _interval(frame: pd.DataFrame, prefix: str, digits: int) -> pd.Series:
+    return frame.apply(lambda row: f"{row[prefix]:.{digits}f} [{row[prefix + '_low']:.{digits}f}, "
+                                   f"{row[prefix + '_high']:.{digits}f}]", axis=1)
+
+
+def display(table: pd.DataFrame, intervals: dict[str, str], counts: list[str], digits: int = 3) -> pd.DataFrame:
+    """A table for reading: the paper's names, each estimate as 'value [low, high]', then the counts."""
+    shown = pd.DataFrame()
+    for column in table.columns:
+        if column == "env":
+            shown["Scenario"] = table["env"].map(scenario_label)
+        elif column.endswith("algo") or column in ("algo_x", "algo_y"):
+            shown[column.replace("_algo", "").replace("algo_", "").replace("_", " ").capitalize()] = \
+                table[column].map(algorithm_label)
+    for prefix, title in intervals.items():
+        shown[title] = _interval(table, prefix, digits)
+    for column in counts:
+        shown[column.replace("_", " ")] = table[column]
+    return shown
+
+
+def write_table(shown: pd.DataFrame, numbers: pd.DataFrame, stem: Path, caption: str) -> list[Path]:
+    """`numbers` as `<stem>.csv`, and `shown` as `<stem>.md` and `<stem>.tex` (a booktabs table)."""
+    paths = [stem.with_suffix(".csv"), stem.with_suffix(".md"), stem.with_suffix(".tex")]
+    atomic_write_bytes(paths[0], numbers.to_csv(index=False, lineterminator="\n").encode())
+    atomic_write_bytes(paths[1], (shown.to_markdown(index=False) + "\n").encode())
+    latex = (shown.style.hide(axis="index").format(escape="latex")
+             .to_latex(caption=caption, hrules=True, position="t", position_float="centering"))
+    atomic_write_bytes(paths[2], latex.encode())
+    return paths

@@ -1,0 +1,74 @@
+"""The crossed bootstrap: exact resampled means, coverage of a known mean, missing cells, probability of
+improvement."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from results.statistics import CONFIDENCE, RESAMPLES, SEED, _counts, _weighted_mean, crossed_mean, improvement_indicator
+
+
+def crossed_sample(rng, shape, mean=1.0, effects=1.0):
+    """mean + one random effect per level of each factor + noise per combination."""
+    values = np.full(shape, mean) + rng.normal(size=shape)
+    for axis, size in enumerate(shape):
+        values += effects * rng.normal(size=[size if a == axis else 1 for a in range(len(shape))])
+    return values
+
+
+def test_each_resample_is_the_mean_over_the_combinations_it_drew() -> None:
+    rng = np.random.default_rng(0)
+    values = rng.normal(size=(3, 4, 50))
+    indices = [rng.integers(0, n, size=(6, n)) for n in values.shape]
+    weights = [_counts(i, n) for i, n in zip(indices, values.shape, strict=True)]
+    got = _weighted_mean(values, np.ones_like(values), weights)
+    expected = [values[np.ix_(indices[0][b], indices[1][b], indices[2][b])].mean() for b in range(6)]
+    np.testing.assert_allclose(got, expected, rtol=1e-12)
+
+
+def test_one_factor_is_scipys_own_bootstrap_of_the_mean() -> None:
+    x = np.random.default_rng(1).normal(size=300)
+    ours = crossed_mean(x[None, None, :])  # singleton seed axes are fixed, not resampled
+    theirs = stats.bootstrap((x,), np.mean, n_resamples=RESAMPLES, method="percentile",
+                             confidence_level=CONFIDENCE, rng=np.random.default_rng(SEED)).confidence_interval
+    assert ours.value == pytest.approx(x.mean())
+    assert (ours.low, ours.high) == pytest.approx((theirs.low, theirs.high), rel=1e-9)
+    assert crossed_mean(np.full((1, 1, 1), 2.5)).low == 2.5
+
+
+def test_the_interval_covers_a_known_mean_and_ignoring_seeds_would_not() -> None:
+    rng = np.random.default_rng(2)
+    replicates, crossed_hits, configs_only_hits = 80, 0, 0
+    for _ in range(replicates):
+        values = crossed_sample(rng, (10, 10, 30))
+        crossed = crossed_mean(values)
+        crossed_hits += crossed.low <= 1.0 <= crossed.high
+        naive = crossed_mean(values.mean((0, 1))[None, None, :])  # configurations only: the seeds treated as fixed
+        configs_only_hits += naive.low <= 1.0 <= naive.high
+    # 95% nominal; the percentile bootstrap runs a little narrow with 10 levels per factor
+    assert 0.85 <= crossed_hits / replicates <= 1.0
+    assert configs_only_hits / replicates < 0.6
+
+
+def test_missing_combinations_are_left_out_not_counted_as_zero() -> None:
+    values = np.array([[[1.0, 3.0], [np.nan, 5.0]], [[2.0, np.nan], [4.0, 6.0]]])
+    estimate = crossed_mean(values)
+    assert estimate.value == pytest.approx(np.nanmean(values))
+    assert estimate.low <= estimate.value <= estimate.high
+    with pytest.raises(ValueError, match="no observations"):
+        crossed_mean(np.full((2, 2), np.nan))
+
+
+def test_probability_of_improvement() -> None:
+    x = np.array([[1.0, 2.0, 3.0], [1.0, 5.0, 0.0]])
+    y = np.array([[1.0, 1.0, 4.0]])
+    indicator = improvement_indicator(x, y)
+    assert indicator.shape == (2, 1, 3)
+    np.testing.assert_array_equal(indicator[:, 0], [[0.5, 1.0, 0.0], [0.5, 1.0, 0.0]])
+    rng = np.random.default_rng(3)
+    same = crossed_mean(improvement_indicator(rng.normal(size=(5, 4, 200)), rng.normal(size=(5, 4, 200))))
+    assert same.low < 0.5 < same.high
+    better = crossed_mean(improvement_indicator(rng.normal(size=(5, 4, 200)) + 1, rng.normal(size=(5, 4, 200))))
+    assert better.low > 0.7 and better.value == pytest.approx(stats.norm.cdf(1 / np.sqrt(2)), abs=0.05)
