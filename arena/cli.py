@@ -609,6 +609,9 @@ def report(
     out: Annotated[Path | None, typer.Option(help="Report folder (default: the first run's report/).")] = None,
 ) -> None:
     """Tables (CSV, Markdown, LaTeX), Figure-2/3 style plots (PNG, PDF) and REPORT.md from finished runs."""
+    for run in runs:
+        if not run.is_dir():
+            fail(f"{run} does not exist" if not run.exists() else f"{run} is a file, not a run directory")
     target = out if out is not None else runs[0] / "report"
     if target.exists() and not target.is_dir():
         fail(f"--out {target} is a file, not a directory")

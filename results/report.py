@@ -18,7 +18,7 @@ import pandas as pd
 from agents.checkpoint import atomic_write_bytes
 from results import figures, tables
 from results.labels import algorithm_label, scenario_label, scenario_order
-from results.loading import Results, load_results
+from results.loading import ReportError, Results, load_results, read_json
 from results.statistics import CONFIDENCE, RESAMPLES, SEED
 
 PACKAGES = ("arena", "torch", "numpy", "pandas", "scipy", "matplotlib", "joblib", "mpe2", "pettingzoo")
@@ -103,6 +103,14 @@ def disruption_section(report: Report, curves: pd.DataFrame | None, final: pd.Da
                       f"{CONFIDENCE:.0%} CIs over victim and disruptor seeds.")
 
 
+def checkpoint_meta(directory: Path) -> dict[str, object]:
+    """A checkpoint's meta.json for its seed and episodes, or nothing if it moved or is unreadable."""
+    try:
+        return read_json(directory / "meta.json")
+    except ReportError:
+        return {}
+
+
 def provenance_section(results: Results) -> str:
     lines = ["## Provenance\n"]
     for run in results.runs:
@@ -121,10 +129,13 @@ def provenance_section(results: Results) -> str:
     victims = {(m["checkpoint"], m["sha256"], m.get("algo"), None)
                for run in results.runs for m in run["run"].get("victims", [])}
     if members or victims:
-        lines.append("\n| checkpoint | sha256 | normal | adversary |\n|---|---|---|---|")
+        lines.append("\n| checkpoint | sha256 | normal | adversary | seed | episodes trained |\n"
+                     "|---|---|---|---|---|---|")
         for label, digest, normal, adversary in sorted(members | victims, key=str):
+            meta = checkpoint_meta(Path(label))
             lines.append(f"| `{label}` | `{digest[:16]}` | {algorithm_label(normal) if normal else ''} | "
-                         f"{algorithm_label(adversary) if adversary else ''} |")
+                         f"{algorithm_label(adversary) if adversary else ''} | {meta.get('seed', '')} | "
+                         f"{meta.get('episodes', '')} |")
     seeds = sorted({seed for run in results.runs for seed in run["run"].get("seeds", [])})
     if seeds:
         lines.append(f"\nDisruptor seeds: {', '.join(map(str, seeds))}.")

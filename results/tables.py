@@ -143,7 +143,7 @@ def write_table(shown: pd.DataFrame, numbers: pd.DataFrame, stem: Path, caption:
     paths = [stem.with_suffix(".csv"), stem.with_suffix(".md"), stem.with_suffix(".tex")]
     atomic_write_bytes(paths[0], numbers.to_csv(index=False, lineterminator="\n").encode())
     atomic_write_bytes(paths[1], (shown.to_markdown(index=False) + "\n").encode())
-    latex = (shown.style.hide(axis="index").format(escape="latex")
+    latex = (shown.style.hide(axis="index").format(escape="latex").format_index(escape="latex", axis=1)
              .to_latex(caption=caption, hrules=True, position="t", position_float="centering"))
     atomic_write_bytes(paths[2], latex.encode())
     return paths

@@ -56,7 +56,8 @@ def test_crossplay_writes_tables_and_a_rerun_comes_from_the_cache(zoo, tmp_path)
     run = json.loads((out / "run.json").read_text())
     assert run["settings"]["count"] == 60 and len(run["population"]) == 4
     assert set(run["configuration_sets"]) == {"keep-away", "physical-deception"}
-    again = arena(*args)
+    assert (out / "report" / "REPORT.md").is_file() and (out / "report" / "figure2.png").is_file()
+    again = arena(*args, "--no-report")
     assert again.returncode == 0, again.stderr
     assert "8 cells (8 from the cache)" in again.stdout
     pd.testing.assert_frame_equal(pd.read_csv(out / "episodes.csv"), episodes)
@@ -172,3 +173,22 @@ def test_bad_input_is_one_line_and_leaves_results_alone(case, zoo, tmp_path) -> 
     assert_one_line_error(done, *expect)
     assert (out / "episodes.csv").read_text() == "earlier results\n"
     assert sorted(p.name for p in out.iterdir()) == ["episodes.csv"]
+
+
+def test_report_combines_runs_and_draws_training_curves(zoo, tmp_path) -> None:
+    trained = tmp_path / "trained"
+    done = arena("train", "--env", "keep-away", "--episodes", "100", "--num-envs", "20", "--log-every", "20",
+                 "--learning-starts", "100000", "--buffer-size", "5000", "--out", str(trained))
+    assert done.returncode == 0, done.stderr
+    crossed = arena("crossplay", "--envs", "keep-away", "--population", str(trained), "--population",
+                    str(zoo / "keep-away-m3ddpg"), "--configs", "20", "--out", str(tmp_path / "x"), "--cache",
+                    str(tmp_path / "cache"), "--no-report")
+    assert crossed.returncode == 0, crossed.stderr
+    assert not (tmp_path / "x" / "report").exists()
+    done = arena("report", str(tmp_path / "x"), "--out", str(tmp_path / "report"))
+    assert done.returncode == 0, done.stderr
+    report = (tmp_path / "report" / "REPORT.md").read_text()
+    assert "Training curves" in report and (tmp_path / "report" / "training_curves.png").is_file()
+    assert str(trained) in report  # provenance lists the checkpoints
+    missing = arena("report", str(tmp_path / "nothing"))
+    assert_one_line_error(missing, "does not exist")

@@ -71,16 +71,18 @@ def find_checkpoints(path: Path) -> list[Path]:
 
 def load_population(paths: Sequence[str | Path]) -> list[Member]:
     """Every checkpoint under `paths`, validated (CheckpointError naming the file otherwise), without repeats
-    of the same weights; disruptor checkpoints are kept only when named directly."""
+    (the same weights under the same algorithm labels); disruptor checkpoints are kept only when named
+    directly."""
     members: list[Member] = []
-    seen: set[tuple[str, str]] = set()
+    seen: set[tuple[str, str, str, str]] = set()
     for given in paths:
         root = Path(given)
         for directory in find_checkpoints(root):
             checkpoint = load_checkpoint(directory)
             if directory != root and "disruptor" in checkpoint.meta:
                 continue
-            key = (checkpoint.spec.name, checkpoint.sha256)
+            key = (checkpoint.spec.name, checkpoint.sha256, checkpoint.algorithm("normal"),
+                   checkpoint.algorithm("adversary"))
             if key not in seen:
                 seen.add(key)
                 members.append(Member(checkpoint, str(directory)))

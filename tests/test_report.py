@@ -1,0 +1,102 @@
+"""`results.report`: what REPORT.md and the files beside it hold, on whole and partial runs, and bad input."""
+
+from __future__ import annotations
+
+import json
+
+import pandas as pd
+import pytest
+
+from results.loading import ReportError, load_results
+from results.report import write_report
+from tests.test_tables import PAPER, synthetic_episodes
+
+
+def crossplay_run(directory, effects=PAPER, **settings):
+    directory.mkdir(parents=True)
+    synthetic_episodes(effects, noise=1.0).to_csv(directory / "episodes.csv", index=False)
+    run = {"command": ["arena", "crossplay"], "code_version": "test",
+           "settings": {"deterministic": False, "noise_seed": 0, "profile": "mpe2", **settings},
+           "configuration_sets": {"keep-away": "abc"}, "population": []}
+    (directory / "run.json").write_text(json.dumps(run))
+    return directory
+
+
+def disrupt_run(directory):
+    directory.mkdir(parents=True)
+    curves, final = [], []
+    for algo, drop in (("m3ddpg", 1.0), ("maddpg", 3.0)):
+        for v in range(2):
+            for s in range(2):
+                ids = {"env": "predator-prey", "victim_checkpoint": f"{algo}-{v}", "victim_algo": algo,
+                       "disruptor_seed": s, "victim_sha256": f"{algo}{v}"}
+                curves += [{**ids, "episode": e, "normal_reward": 20 - drop * e / 100} for e in (0, 50, 100)]
+                final.append({**ids, "episodes": 100, "initial_normal_reward": 20.0, "final_normal_reward": 20 - drop,
+                              "gap": drop})
+    pd.DataFrame(curves).to_csv(directory / "curves.csv", index=False)
+    pd.DataFrame(final).to_csv(directory / "final.csv", index=False)
+    (directory / "run.json").write_text(json.dumps({"command": ["arena", "disrupt"], "seeds": [0, 1]}))
+    return directory
+
+
+def test_a_full_report(tmp_path) -> None:
+    files = write_report([crossplay_run(tmp_path / "x"), disrupt_run(tmp_path / "d")], tmp_path / "report")
+    names = {path.name for path in files}
+    for stem in ("crossplay_matrix", "normalised_scores", "head_to_head", "disruption"):
+        assert {f"{stem}.csv", f"{stem}.md", f"{stem}.tex"} <= names
+    for stem in ("figure2", "figure3", "heatmap_keep-away", "heatmap_predator-prey"):
+        assert {f"{stem}.png", f"{stem}.pdf"} <= names
+    assert all(path.is_file() and path.stat().st_size > 0 for path in files)
+    report = (tmp_path / "report" / "REPORT.md").read_text()
+    for needed in ("![Figure 2: cross-play](figure2.png)", "figure3.png", "Minimax", "Keep-away",
+                   "(x - min) / (max - min)", "2000 bootstrap resamples", "arena crossplay", "Disruptor seeds: 0, 1"):
+        assert needed in report
+    scores = pd.read_csv(tmp_path / "report" / "normalised_scores.csv")
+    assert set(scores.groupby("env").score.min()) == {0.0} and set(scores.groupby("env").score.max()) == {1.0}
+
+
+def test_reports_are_deterministic_and_work_on_partial_runs(tmp_path) -> None:
+    partial = {k: v for k, v in PAPER.items() if k[0] == "keep-away"}
+    run = crossplay_run(tmp_path / "x", partial)
+    first = write_report([run], tmp_path / "a")
+    second = write_report([run], tmp_path / "b")
+    for a, b in zip(first, second, strict=True):
+        if a.suffix in (".csv", ".tex", ".png", ".pdf"):
+            assert a.read_bytes() == b.read_bytes(), a.name
+    assert not (tmp_path / "a" / "figure3.png").exists()  # no disruption run, no Figure 3
+    only_disruption = write_report([disrupt_run(tmp_path / "d")], tmp_path / "c")
+    assert {p.name for p in only_disruption} >= {"figure3.png", "disruption.csv", "REPORT.md"}
+    assert "Cross-play" not in (tmp_path / "c" / "REPORT.md").read_text()
+
+
+def test_a_folder_of_runs_is_searched(tmp_path) -> None:
+    crossplay_run(tmp_path / "all" / "x1")
+    disrupt_run(tmp_path / "all" / "d1")
+    results = load_results([tmp_path / "all"])
+    assert results.episodes is not None and results.curves is not None and len(results.runs) == 2
+
+
+@pytest.mark.parametrize("damage", ["missing-column", "not-csv", "text-rewards", "mixed-settings", "empty"])
+def test_bad_runs_name_the_problem(damage, tmp_path) -> None:
+    run = crossplay_run(tmp_path / "x")
+    paths = [run]
+    if damage == "missing-column":
+        pd.read_csv(run / "episodes.csv").drop(columns="normal_reward").to_csv(run / "episodes.csv", index=False)
+        match = "episodes.csv: missing columns normal_reward"
+    elif damage == "not-csv":
+        (run / "episodes.csv").write_bytes(b"\x00\xff garbage \"unterminated")
+        match = "episodes.csv"
+    elif damage == "text-rewards":
+        frame = pd.read_csv(run / "episodes.csv")
+        frame["normal_reward"] = "high"
+        frame.to_csv(run / "episodes.csv", index=False)
+        match = "non-numeric values in normal_reward"
+    elif damage == "mixed-settings":
+        paths.append(crossplay_run(tmp_path / "y", deterministic=True))
+        match = "different settings"
+    else:
+        (tmp_path / "empty").mkdir()
+        paths = [tmp_path / "empty"]
+        match = "no cross-play, disruption or training results"
+    with pytest.raises(ReportError, match=match):
+        write_report(paths, tmp_path / "report")

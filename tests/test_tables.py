@@ -1,0 +1,104 @@
+"""Report tables on synthetic results with known answers: means, counts, normalisation, head-to-head,
+disruption gaps, and what the CSV, Markdown and LaTeX files hold."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from results import tables
+
+
+def synthetic_episodes(effects: dict[tuple[str, str, str], float], seeds: int = 3, configs: int = 40,
+                       noise: float = 0.0, seed: int = 0) -> pd.DataFrame:
+    """Tidy cross-play rows: normal_reward = effect of (env, normal algo, adversary algo) + optional noise."""
+    rng = np.random.default_rng(seed)
+    rows = []
+    for (env, normal, adversary), effect in effects.items():
+        for i, j, c in itertools.product(range(seeds), range(seeds), range(configs)):
+            rows.append({"env": env, "normal_checkpoint": f"{env}/{normal}-{i}", "normal_algo": normal,
+                         "adversary_checkpoint": f"{env}/{adversary}-{j}", "adversary_algo": adversary,
+                         "config": c, "normal_reward": effect + noise * rng.normal(), "adversary_reward": -effect,
+                         "normal_sha256": f"{env}{normal}{i}", "adversary_sha256": f"{env}{adversary}{j}"})
+    return pd.DataFrame(rows)
+
+
+PAPER = {("keep-away", "m3ddpg", "maddpg"): -5.0, ("keep-away", "m3ddpg", "m3ddpg"): -6.0,
+         ("keep-away", "maddpg", "maddpg"): -7.0, ("keep-away", "maddpg", "m3ddpg"): -9.0,
+         ("predator-prey", "maddpg", "maddpg"): 10.0, ("predator-prey", "m3ddpg", "maddpg"): 30.0,
+         ("predator-prey", "maddpg", "m3ddpg"): 5.0, ("predator-prey", "m3ddpg", "m3ddpg"): 20.0}
+
+
+def test_crossplay_matrix_means_counts_and_order() -> None:
+    matrix = tables.crossplay_matrix(synthetic_episodes(PAPER, noise=1.0))
+    assert list(matrix.env) == ["keep-away"] * 4 + ["predator-prey"] * 4  # the paper's order
+    assert list(matrix.normal_algo[:4]) == ["m3ddpg", "m3ddpg", "maddpg", "maddpg"]
+    assert list(matrix.adversary_algo[:4]) == ["m3ddpg", "maddpg", "m3ddpg", "maddpg"]
+    for row in matrix.itertuples():
+        assert row.normal_reward == pytest.approx(PAPER[(row.env, row.normal_algo, row.adversary_algo)], abs=0.3)
+        assert row.normal_reward_low < row.normal_reward < row.normal_reward_high
+        assert (row.normal_seeds, row.adversary_seeds, row.configs, row.episodes) == (3, 3, 40, 360)
+
+
+def test_normalised_scores_span_zero_to_one_per_scenario() -> None:
+    scores = tables.normalised_scores(tables.crossplay_matrix(synthetic_episodes(PAPER)))
+    by_cell = {(r.env, r.normal_algo, r.adversary_algo): r.score for r in scores.itertuples()}
+    assert by_cell[("keep-away", "m3ddpg", "maddpg")] == pytest.approx(1.0)
+    assert by_cell[("keep-away", "maddpg", "m3ddpg")] == pytest.approx(0.0)
+    assert by_cell[("keep-away", "m3ddpg", "m3ddpg")] == pytest.approx(0.75)  # (-6 - -9) / (-5 - -9)
+    assert by_cell[("predator-prey", "maddpg", "maddpg")] == pytest.approx(0.2)  # (10 - 5) / (30 - 5)
+    for _, per_env in scores.groupby("env"):
+        assert per_env.score.min() == 0.0 and per_env.score.max() == 1.0
+    # no noise: every interval collapses onto its point
+    np.testing.assert_allclose(scores.score_low, scores.score, atol=1e-12)
+
+
+def test_head_to_head_probability_of_improvement() -> None:
+    duel = tables.head_to_head(synthetic_episodes(PAPER, noise=0.1))
+    assert list(duel.algo_x) == ["m3ddpg", "m3ddpg"] and list(duel.algo_y) == ["maddpg", "maddpg"]
+    # M3DDPG's normal team is better against both adversaries in both scenarios, by far more than the noise
+    np.testing.assert_allclose(duel.probability, 1.0)
+    assert set(duel.adversaries) == {6} and set(duel.x_seeds) == {3}
+    tied = tables.head_to_head(synthetic_episodes({("keep-away", "m3ddpg", "maddpg"): 1.0,
+                                                   ("keep-away", "maddpg", "maddpg"): 1.0}))
+    assert tied.probability.item() == 0.5
+
+
+def test_disruption_robustness_and_curve_bands() -> None:
+    rows = [{"env": "keep-away", "victim_checkpoint": f"v{v}", "victim_sha256": f"s{v}", "victim_algo": algo,
+             "disruptor_seed": s, "episodes": 1000, "initial_normal_reward": 10.0 + v,
+             "final_normal_reward": 10.0 + v - drop - 0.1 * s, "gap": drop + 0.1 * s}
+            for algo, drop, offset in (("m3ddpg", 1.0, 0), ("maddpg", 4.0, 3)) for v in range(offset, offset + 3)
+            for s in range(2)]
+    robustness = tables.disruption_robustness(pd.DataFrame(rows))
+    assert list(robustness.victim_algo) == ["m3ddpg", "maddpg"]
+    assert list(robustness.gap) == pytest.approx([1.05, 4.05])
+    assert list(robustness.initial) == pytest.approx([11.0, 14.0])
+    assert list(robustness.victim_seeds) == [3, 3] and list(robustness.disruptor_seeds) == [2, 2]
+    curves = pd.DataFrame([{**{k: r[k] for k in ("env", "victim_checkpoint", "victim_sha256", "victim_algo",
+                                                   "disruptor_seed")}, "episode": e,
+                            "normal_reward": r["initial_normal_reward"] - e / 1000 * r["gap"]}
+                           for r in rows for e in (0, 500, 1000)])
+    bands = tables.curve_bands(curves)
+    assert len(bands) == 6 and set(bands.runs) == {6}
+    start = bands[(bands.victim_algo == "maddpg") & (bands.episode == 0)]
+    assert start["mean"].item() == pytest.approx(14.0) and start["low"].item() < 14.0 < start["high"].item()
+
+
+def test_written_tables(tmp_path) -> None:
+    matrix = tables.crossplay_matrix(synthetic_episodes(PAPER, noise=1.0))
+    shown = tables.display(matrix, {"normal_reward": "Normal return [95% CI]"}, ["normal_seeds", "episodes"])
+    assert list(shown.columns) == ["Scenario", "Normal", "Adversary", "Normal return [95% CI]", "normal seeds",
+                                   "episodes"]
+    assert shown.Normal.iloc[0] == "Minimax" and shown.Scenario.iloc[-1] == "Predator-prey"
+    paths = tables.write_table(shown, matrix, tmp_path / "matrix", "Cross-play")
+    assert [p.name for p in paths] == ["matrix.csv", "matrix.md", "matrix.tex"]
+    pd.testing.assert_frame_equal(pd.read_csv(paths[0]), matrix, check_exact=False)
+    markdown = paths[1].read_text()
+    assert markdown.splitlines()[0].startswith("| Scenario") and "Minimax" in markdown
+    latex = paths[2].read_text()
+    assert "\\toprule" in latex and "\\caption{Cross-play}" in latex and "95\\% CI" in latex
+    assert "95% CI" not in latex.replace("95\\% CI", "")  # every percent sign escaped
