@@ -16,6 +16,8 @@ app = typer.Typer(no_args_is_help=True, add_completion=False, pretty_exceptions_
 configs_app = typer.Typer(no_args_is_help=True, help="The fixed 2500-configuration evaluation sets.")
 app.add_typer(configs_app, name="configs")
 
+ProfileOption = Annotated[str, typer.Option("--profile", help="World: mpe2 or mpe-2018.")]
+DeviceOption = Annotated[str, typer.Option("--device", help="cpu or cuda.")]
 EnvsOption = Annotated[
     str, typer.Option("--envs", help="'all' or a comma-separated list of scenario names or mpe2 ids.")]
 
@@ -162,8 +164,8 @@ def train(
                                                "it.")] = 100,
     out: Annotated[Path | None, typer.Option(help="Run directory (default runs/train-<env>-<algos>-<time>).")] = None,
     resume: Annotated[bool, typer.Option(help="Continue the interrupted run in --out.")] = False,
-    profile: Annotated[str, typer.Option(help="World: mpe2 or mpe-2018.")] = "mpe2",
-    device: Annotated[str, typer.Option(help="cpu or cuda.")] = "cpu",
+    profile: ProfileOption = "mpe2",
+    device: DeviceOption = "cpu",
     lr_actor: Annotated[float, typer.Option(help="Adam learning rate of the actors.")] = 1e-2,
     lr_critic: Annotated[float, typer.Option(help="Adam learning rate of the critics.")] = 1e-2,
     gamma: Annotated[float, typer.Option(help="Discount factor.")] = 0.95,
@@ -339,8 +341,8 @@ def crossplay(
     out: Annotated[Path | None, typer.Option(help="Results folder (default runs/crossplay-<time>).")] = None,
     cache: CacheOption = Path("runs/cache"),
     force: ForceOption = False,
-    profile: Annotated[str, typer.Option(help="World: mpe2 or mpe-2018.")] = "mpe2",
-    device: Annotated[str, typer.Option(help="cpu or cuda.")] = "cpu",
+    profile: ProfileOption = "mpe2",
+    device: DeviceOption = "cpu",
     report: ReportOption = True,
 ) -> None:
     """Every normal team of the population against every adversary team, per scenario (the paper's Figure 2).
@@ -465,8 +467,8 @@ def disrupt(
     out: Annotated[Path | None, typer.Option(help="Results folder (default runs/disrupt-<time>).")] = None,
     cache: CacheOption = Path("runs/cache"),
     force: ForceOption = False,
-    profile: Annotated[str, typer.Option(help="World: mpe2 or mpe-2018.")] = "mpe2",
-    device: Annotated[str, typer.Option(help="cpu or cuda.")] = "cpu",
+    profile: ProfileOption = "mpe2",
+    device: DeviceOption = "cpu",
     report: ReportOption = True,
 ) -> None:
     """Freeze a victim's normal team and train disruptive DDPG adversaries on minus its reward (Figure 3).

@@ -249,6 +249,19 @@ def figure2(scores: pd.DataFrame, stem: str | Path) -> list[Path]:
 # ---------------------------------------------------------------------------------------------------- Figure 3
 
 
+def _episode_panel(axes: Axes, env: str) -> None:
+    axes.set_title(scenario_label(env))
+    axes.xaxis.set_major_formatter(FuncFormatter(_episodes))
+    axes.margins(x=0.02)
+
+
+def _label_curves(figure: Figure, xlabel: str, ylabel: str, algorithms: list[str]) -> None:
+    """Shared axis labels and one legend by algorithm above the panels of a curve figure."""
+    figure.supxlabel(xlabel)
+    figure.supylabel(ylabel)
+    figure.legend(handles=_algorithm_handles(algorithms), loc="outside upper center", ncols=len(algorithms))
+
+
 def draw_figure3(curves: pd.DataFrame) -> Figure:
     """Figure 3: per scenario, the frozen normal team's reward against the disruptor's training episodes, one
     line per victim algorithm with its CI band."""
@@ -268,12 +281,8 @@ def draw_figure3(curves: pd.DataFrame) -> Figure:
                 axes.plot(part["episode"], part["mean"], color=look["color"], linestyle=look["linestyle"],
                           marker=look["marker"], markevery=_markevery(len(part), slot, len(algorithms)),
                           label=algorithm_label(algorithm))
-            axes.set_title(scenario_label(env))
-            axes.xaxis.set_major_formatter(FuncFormatter(_episodes))
-            axes.margins(x=0.02)
-        figure.supxlabel("Disruptor training episodes")
-        figure.supylabel("Normal agents' reward")
-        figure.legend(handles=_algorithm_handles(algorithms), loc="outside upper center", ncols=len(algorithms))
+            _episode_panel(axes, env)
+        _label_curves(figure, "Disruptor training episodes", "Normal agents' reward", algorithms)
     return figure
 
 
@@ -425,12 +434,8 @@ def draw_training_curves(curves: pd.DataFrame) -> Figure:
                 axes.plot(run["episodes"], run["reward_normal_team"], color=look["color"],
                           linestyle=look["linestyle"], linewidth=0.9, alpha=0.85, marker=look["marker"],
                           markersize=2.5, markevery=_markevery(len(run), slot, len(runs), markers=5))
-            axes.set_title(scenario_label(env))
-            axes.xaxis.set_major_formatter(FuncFormatter(_episodes))
-            axes.margins(x=0.02)
-        figure.supxlabel("Training episodes")
-        figure.supylabel("Normal team's reward")
-        figure.legend(handles=_algorithm_handles(algorithms), loc="outside upper center", ncols=len(algorithms))
+            _episode_panel(axes, env)
+        _label_curves(figure, "Training episodes", "Normal team's reward", algorithms)
     return figure
 
 
