@@ -108,3 +108,15 @@ def test_disruptor_runs_are_cached_by_content(tmp_path) -> None:
     assert not any(computed for _, computed in again.values())
     for job_id, (result, _) in again.items():
         assert result["curve"] == first[job_id][0]["curve"]
+
+
+def test_progress_reports_episodes_and_the_latest_curve_point(tmp_path) -> None:
+    member = victim(tmp_path, "keep-away")
+    settings = DisruptSettings(episodes=300, eval_every=200, num_envs=50, configs=20, hp=FAST)
+    updates = []
+    result = train_disruptor(run_key(member, 0, settings), member.checkpoint, updates.append)
+    episodes = [update["episode"] for update in updates]
+    assert episodes == sorted(episodes) and episodes[0] == 0 and episodes[-1] == 300
+    assert {50, 100, 150, 250} <= set(episodes)  # every batch, not only the curve points
+    assert {update["normal_reward"] for update in updates} == set(result["curve"]["normal_reward"])
+    assert all(update["total"] == 300 for update in updates)

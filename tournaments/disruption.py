@@ -198,8 +198,12 @@ def train_disruptor(key: dict[str, Any], victim: Checkpoint,
                "update_rounds": run.update_rounds, "wall_time_s": round(time.perf_counter() - started, 3)}
         for column in CURVE_COLUMNS:
             curve[column].append(row[column])
+        report_progress()
+
+    def report_progress() -> None:  # the episodes so far and the latest curve point
         if progress is not None:
-            progress({"episode": run.episodes, "total": settings.episodes, "normal_reward": row["normal_reward"]})
+            progress({"episode": run.episodes, "total": settings.episodes,
+                      "normal_reward": curve["normal_reward"][-1]})
 
     record(run.evaluate(settings.configs))  # episode 0: the victim against an untrained disruptor
     stopped_early = False
@@ -207,6 +211,7 @@ def train_disruptor(key: dict[str, Any], victim: Checkpoint,
         next_point = min((run.episodes // settings.eval_every + 1) * settings.eval_every, settings.episodes)
         while run.episodes < next_point:
             run.run_batch(min(settings.num_envs, next_point - run.episodes))
+            report_progress()
         done = run.episodes >= settings.episodes
         returns = run.evaluate(settings.configs)
         if not done and converged([*curve["normal_reward"], float(returns.normal.mean())], settings.patience,
