@@ -572,12 +572,13 @@ def print_disruption_table(summary: object) -> None:
     from rich.table import Table
 
     shown = Table(title="Frozen normal teams against disruptive adversaries (mean return)")
-    for column in ("scenario", "victim", "seeds", "before", "after", "gap"):
+    for column in ("scenario", "victim", "victims", "runs", "before", "after", "gap"):
         shown.add_column(column, justify="left" if column in ("scenario", "victim") else "right")
     grouped = summary.groupby(["env", "victim_algo"], sort=False)
     for (env, algo), rows in grouped:
-        shown.add_row(env, algo, str(len(rows)), f"{rows.initial_normal_reward.mean():.3f}",
-                      f"{rows.final_normal_reward.mean():.3f}", f"{rows.gap.mean():.3f}")
+        shown.add_row(env, algo, str(rows.victim_sha256.nunique()), str(len(rows)),
+                      f"{rows.initial_normal_reward.mean():.3f}", f"{rows.final_normal_reward.mean():.3f}",
+                      f"{rows.gap.mean():.3f}")
     console().print(shown)
 
 
