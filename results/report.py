@@ -33,7 +33,9 @@ RULES = f"""\
   count. A factor with one level (one seed) is not resampled; the tables give the counts.
 - **Normalised scores (Figure 2).** Per scenario, each (normal algorithm, adversary algorithm) cell's mean normal
   reward x becomes (x - min) / (max - min), min and max over that scenario's cells, so every scenario spans
-  exactly 0..1 and higher is better for the normal team. The interval bounds go through the same map.
+  exactly 0..1 and higher is better for the normal team. Its interval comes from the same bootstrap (checkpoints
+  resampled within each algorithm, and configurations) with every cell, the min and the max recomputed in each
+  resample, so it lies in [0, 1] and is wide where the cells cannot be told apart.
 - **Head-to-head.** The probability of improvement (as in rliable): P(X > Y), over pairs of an X normal seed and a
   Y normal seed, against the same adversary checkpoint on the same configuration, ties counting one half.
 - **Actions.** Gumbel-softmax samples as in the original evaluation, from a noise stream fixed per configuration
@@ -65,7 +67,7 @@ def crossplay_section(report: Report, episodes: pd.DataFrame) -> None:
     counts = ["normal_seeds", "adversary_seeds", "configs", "episodes"]
     report.table("crossplay_matrix", "Mean normal-team return per algorithm pair",
                  tables.display(matrix, {"normal_reward": "Normal return [95% CI]"}, counts), matrix)
-    scores = tables.normalised_scores(matrix)
+    scores = tables.normalised_scores(episodes)
     report.table("normalised_scores", "Normalised scores (0-1 per scenario)",
                  tables.display(scores, {"score": "Score [95% CI]"}, []), scores,
                  "Min-max over each scenario's algorithm-level cells; see the rules below.")

@@ -96,3 +96,65 @@ def improvement_indicator(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     x, y = np.asarray(x, dtype=np.float64)[:, None], np.asarray(y, dtype=np.float64)[None, :]
     indicator = (x > y) + 0.5 * (x == y)
     return np.where(np.isnan(x) | np.isnan(y), np.nan, indicator)
+
+
+def normalised_scores(values: np.ndarray, normal_groups: np.ndarray, adversary_groups: np.ndarray
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Figure 2's min-max scores of cell means, with intervals that include the uncertainty of the min and max.
+
+    `values` (normal checkpoints, adversary checkpoints, configurations), NaN where missing; `normal_groups` and
+    `adversary_groups` give each checkpoint's algorithm as an integer. Cell (g, h) is the mean over the normal
+    checkpoints of group g, the adversary checkpoints of group h and the configurations; its score is
+    (mean - min) / (max - min) over all cells. Each bootstrap resample draws the configurations, and the
+    checkpoints within each algorithm, with replacement and recomputes every cell and the min and max, so the
+    intervals lie in [0, 1]. Returns (score, low, high), each (groups of normal, groups of adversary).
+    """
+    values = np.asarray(values, dtype=np.float64)
+    present = ~np.isnan(values)
+    filled = np.where(present, values, 0.0)
+    normal_groups, adversary_groups = np.asarray(normal_groups), np.asarray(adversary_groups)
+    shape = (normal_groups.max() + 1, adversary_groups.max() + 1)
+    normal_of = np.eye(shape[0])[normal_groups]  # (N, G) membership
+    adversary_of = np.eye(shape[1])[adversary_groups]  # (M, H)
+    members = [np.flatnonzero(normal_groups == g) for g in range(shape[0])]
+    members += [np.flatnonzero(adversary_groups == h) for h in range(shape[1])]
+    sides = [0] * shape[0] + [1] * shape[1]
+    resampled = [k for k, group in enumerate(members) if len(group) > 1]
+    configs_resampled = values.shape[2] > 1
+
+    def scores(w: np.ndarray, v: np.ndarray, z: np.ndarray) -> np.ndarray:
+        """Per resample weights of normal checkpoints (b, N), adversary checkpoints (b, M), configurations
+        (b, C) -> scores (b, G * H)."""
+        totals = np.moveaxis(np.tensordot(filled, z, axes=([2], [1])), -1, 0)  # (b, N, M)
+        counts = np.moveaxis(np.tensordot(present.astype(np.float64), z, axes=([2], [1])), -1, 0)
+        numerator = np.einsum("bn,bnm,bm,ng,mh->bgh", w, totals, v, normal_of, adversary_of, optimize=True)
+        denominator = np.einsum("bn,bnm,bm,ng,mh->bgh", w, counts, v, normal_of, adversary_of, optimize=True)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            means = (numerator / denominator).reshape(len(w), -1)
+            low, high = np.nanmin(means, 1, keepdims=True), np.nanmax(means, 1, keepdims=True)
+            return (means - low) / np.where(high > low, high - low, np.nan)
+
+    point = scores(np.ones((1, values.shape[0])), np.ones((1, values.shape[1])), np.ones((1, values.shape[2])))[0]
+
+    def statistic(*indices: np.ndarray, axis: int = -1) -> np.ndarray:
+        batch = indices[0].shape[0]
+        w, v = np.ones((batch, values.shape[0])), np.ones((batch, values.shape[1]))
+        for k, index in zip(resampled, indices, strict=False):
+            group = members[k]
+            (w if sides[k] == 0 else v)[:, group] = _counts(np.asarray(index, dtype=np.int64), len(group))
+        z = _counts(np.asarray(indices[-1], dtype=np.int64), values.shape[2]) if configs_resampled else \
+            np.ones((batch, values.shape[2]))
+        return scores(w, v, z).T
+
+    data = tuple(np.arange(len(members[k])) for k in resampled)
+    data += (np.arange(values.shape[2]),) if configs_resampled else ()
+    if not data:
+        return point.reshape(shape), point.reshape(shape), point.reshape(shape)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", stats.DegenerateDataWarning)
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN cells
+        result = stats.bootstrap(data, statistic, n_resamples=RESAMPLES, batch=BATCH, vectorized=True,
+                                 method="percentile", confidence_level=CONFIDENCE, rng=np.random.default_rng(SEED))
+    tail = (1 - CONFIDENCE) / 2 * 100
+    low, high = np.nanpercentile(result.bootstrap_distribution, [tail, 100 - tail], axis=-1)
+    return point.reshape(shape), low.reshape(shape), high.reshape(shape)

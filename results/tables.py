@@ -14,6 +14,7 @@ import pandas as pd
 from agents.checkpoint import atomic_write_bytes
 from results.labels import algorithm_label, algorithm_order, scenario_label, scenario_order
 from results.statistics import Estimate, crossed_mean, improvement_indicator
+from results.statistics import normalised_scores as normalised
 
 
 def _ordered(frame: pd.DataFrame, algorithm_columns: list[str]) -> pd.DataFrame:
@@ -52,18 +53,29 @@ def crossplay_matrix(episodes: pd.DataFrame) -> pd.DataFrame:
     return _ordered(pd.DataFrame(rows), ["normal_algo", "adversary_algo"])
 
 
-def normalised_scores(matrix: pd.DataFrame) -> pd.DataFrame:
+def normalised_scores(episodes: pd.DataFrame) -> pd.DataFrame:
     """Figure 2's 0-1 scores: per scenario, (x - min) / (max - min) over the algorithm-level cells' mean normal
-    rewards, so each scenario spans exactly 0..1; the CI bounds go through the same map (min and max fixed)."""
+    rewards x, so each scenario spans exactly 0..1. Intervals come from `statistics.normalised_scores`, which
+    recomputes the min and max in every resample: they stay in [0, 1] and widen when cells are hard to tell
+    apart."""
     frames = []
-    for _, cells in matrix.groupby("env", sort=False):
-        low, high = cells["normal_reward"].min(), cells["normal_reward"].max()
-        span = high - low if high > low else np.nan  # a single cell has no range to normalise by
-        frames.append(pd.DataFrame({
-            "env": cells["env"], "normal_algo": cells["normal_algo"], "adversary_algo": cells["adversary_algo"],
-            "score": (cells["normal_reward"] - low) / span, "score_low": (cells["normal_reward_low"] - low) / span,
-            "score_high": (cells["normal_reward_high"] - low) / span, "raw_min": low, "raw_max": high}))
-    return pd.concat(frames, ignore_index=True)
+    for env, games in episodes.groupby("env"):
+        normal_algos = algorithm_order(games["normal_algo"].unique())
+        adversary_algos = algorithm_order(games["adversary_algo"].unique())
+        normal = games.drop_duplicates("normal_sha256").set_index("normal_sha256")["normal_algo"].sort_index()
+        adversary = games.drop_duplicates("adversary_sha256").set_index("adversary_sha256")["adversary_algo"]
+        adversary = adversary.sort_index()
+        cube = _cube(games, ["normal_sha256", "adversary_sha256", "config"], "normal_reward")
+        score, low, high = normalised(cube, normal.map(normal_algos.index).to_numpy(),
+                                      adversary.map(adversary_algos.index).to_numpy())
+        means = games.groupby(["normal_algo", "adversary_algo"])["normal_reward"].mean()
+        rows = [{"env": env, "normal_algo": a, "adversary_algo": b, "score": score[i, j], "score_low": low[i, j],
+                 "score_high": high[i, j], "normal_reward": means.get((a, b), np.nan)}
+                for i, a in enumerate(normal_algos) for j, b in enumerate(adversary_algos) if (a, b) in means]
+        frame = pd.DataFrame(rows)
+        frame["raw_min"], frame["raw_max"] = frame["normal_reward"].min(), frame["normal_reward"].max()
+        frames.append(frame)
+    return _ordered(pd.concat(frames, ignore_index=True), ["normal_algo", "adversary_algo"])
 
 
 def head_to_head(episodes: pd.DataFrame) -> pd.DataFrame:

@@ -1,5 +1,5 @@
 """The crossed bootstrap: exact resampled means, coverage of a known mean, missing cells, probability of
-improvement."""
+improvement, normalised scores."""
 
 from __future__ import annotations
 
@@ -7,7 +7,16 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from results.statistics import CONFIDENCE, RESAMPLES, SEED, _counts, _weighted_mean, crossed_mean, improvement_indicator
+from results.statistics import (
+    CONFIDENCE,
+    RESAMPLES,
+    SEED,
+    _counts,
+    _weighted_mean,
+    crossed_mean,
+    improvement_indicator,
+    normalised_scores,
+)
 
 
 def crossed_sample(rng, shape, mean=1.0, effects=1.0):
@@ -72,3 +81,19 @@ def test_probability_of_improvement() -> None:
     assert same.low < 0.5 < same.high
     better = crossed_mean(improvement_indicator(rng.normal(size=(5, 4, 200)) + 1, rng.normal(size=(5, 4, 200))))
     assert better.low > 0.7 and better.value == pytest.approx(stats.norm.cdf(1 / np.sqrt(2)), abs=0.05)
+
+
+def test_normalised_scores_resample_the_extremes_too() -> None:
+    rng = np.random.default_rng(4)
+    groups = np.array([0, 0, 0, 1, 1, 1])
+    effect = np.array([0.0, 0.0, 0.0, 1.0, 1.0, 1.0])
+    values = effect[:, None, None] - 0.5 * effect[None, :, None] + 0.01 * rng.normal(size=(6, 6, 50))
+    score, low, high = normalised_scores(values, groups, groups)
+    # cells: normal group 1 vs adversary group 0 is best (1.0), group 0 vs group 1 worst (-0.5)
+    means = np.array([[values[groups == g][:, groups == h].mean() for h in (0, 1)] for g in (0, 1)])
+    np.testing.assert_allclose(score, (means - means.min()) / (means.max() - means.min()))
+    assert score[1, 0] == 1.0 and score[0, 1] == 0.0
+    assert np.all(low <= score + 1e-12) and np.all(score <= high + 1e-12)
+    assert np.all(high - low < 0.05)  # tiny noise: tight intervals
+    same = normalised_scores(rng.normal(size=(6, 6, 50)), groups, groups)
+    assert np.all(same[1] >= 0) and np.all(same[2] <= 1) and np.all(same[2] - same[1] > 0.5)

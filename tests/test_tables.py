@@ -44,7 +44,7 @@ def test_crossplay_matrix_means_counts_and_order() -> None:
 
 
 def test_normalised_scores_span_zero_to_one_per_scenario() -> None:
-    scores = tables.normalised_scores(tables.crossplay_matrix(synthetic_episodes(PAPER)))
+    scores = tables.normalised_scores(synthetic_episodes(PAPER))
     by_cell = {(r.env, r.normal_algo, r.adversary_algo): r.score for r in scores.itertuples()}
     assert by_cell[("keep-away", "m3ddpg", "maddpg")] == pytest.approx(1.0)
     assert by_cell[("keep-away", "maddpg", "m3ddpg")] == pytest.approx(0.0)
@@ -54,6 +54,15 @@ def test_normalised_scores_span_zero_to_one_per_scenario() -> None:
         assert per_env.score.min() == 0.0 and per_env.score.max() == 1.0
     # no noise: every interval collapses onto its point
     np.testing.assert_allclose(scores.score_low, scores.score, atol=1e-12)
+    np.testing.assert_allclose(scores.score_high, scores.score, atol=1e-12)
+    # noise that swamps the differences: the intervals widen but stay within [0, 1]
+    noisy = tables.normalised_scores(synthetic_episodes(PAPER, noise=500.0))
+    assert (noisy.score_low >= 0).all() and (noisy.score_high <= 1).all()
+    assert ((noisy.score_high - noisy.score_low) > 0.5).all()
+    # small noise: the extreme cells are still clearly the extremes
+    clear = tables.normalised_scores(synthetic_episodes(PAPER, noise=0.5))
+    best = clear[(clear.env == "predator-prey") & (clear.normal_algo == "m3ddpg") & (clear.adversary_algo == "maddpg")]
+    assert best.score_low.item() > 0.95
 
 
 def test_head_to_head_probability_of_improvement() -> None:
