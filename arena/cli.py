@@ -108,10 +108,15 @@ def configs_build(envs: EnvsOption = "all") -> None:
         typer.echo(f"{name}: {entry['count']} configurations, sha256 {entry['sha256']}")
 
 
-def writable_directory(out: Path) -> Path:
-    """`out` as a directory we can write, or a one-line failure that says why."""
+def check_out(out: Path) -> None:
+    """Refuse an --out that is a file before any work starts; the directory itself is made at the end."""
     if out.exists() and not out.is_dir():
         fail(f"--out {out} is a file, not a directory")
+
+
+def writable_directory(out: Path) -> Path:
+    """`out` as a directory we can write, or a one-line failure that says why."""
+    check_out(out)
     try:
         out.mkdir(parents=True, exist_ok=True)
         probe = out / ".arena-write-test"
@@ -303,12 +308,6 @@ def stamped(out: Path | None, command: str) -> Path:
     import time
 
     return out if out is not None else Path("runs") / f"{command}-{time.strftime('%Y%m%d-%H%M%S')}"
-
-
-def check_out(out: Path) -> None:
-    """Refuse an --out that is a file before any work starts; the directory itself is made at the end."""
-    if out.exists() and not out.is_dir():
-        fail(f"--out {out} is a file, not a directory")
 
 
 def progress_bar() -> object:
@@ -513,7 +512,8 @@ def disrupt(
             return files[job_id]
 
         jobs_list = disruptor_jobs(victims, seed_list, settings, cache, progress_for)
-        by_id = {job.id: m for job, m in zip(jobs_list, [m for m in victims for _ in seed_list], strict=True)}
+        by_label = {m.label: m for m in victims}
+        by_id = {job.id: by_label[job.id[1]] for job in jobs_list}  # job ids are (scenario, label, seed)
         overall = bar.add_task("disruptor runs", total=len(jobs_list), note="")
         stop = threading.Event()
 
@@ -615,10 +615,7 @@ def report(
     for run in runs:
         if not run.is_dir():
             fail(f"{run} does not exist" if not run.exists() else f"{run} is a file, not a run directory")
-    target = out if out is not None else runs[0] / "report"
-    if target.exists() and not target.is_dir():
-        fail(f"--out {target} is a file, not a directory")
-    make_report(runs, writable_directory(target))
+    make_report(runs, writable_directory(out if out is not None else runs[0] / "report"))
 
 
 def main() -> None:

@@ -15,6 +15,7 @@ from agents.checkpoint import atomic_write_bytes
 from results.labels import algorithm_label, algorithm_order, scenario_label, scenario_order
 from results.statistics import Estimate, crossed_mean, improvement_indicator
 from results.statistics import normalised_scores as normalised
+from tournaments.outputs import write_csv
 
 
 def _ordered(frame: pd.DataFrame, algorithm_columns: list[str]) -> pd.DataFrame:
@@ -153,7 +154,7 @@ def display(table: pd.DataFrame, intervals: dict[str, str], counts: list[str], d
 def write_table(shown: pd.DataFrame, numbers: pd.DataFrame, stem: Path, caption: str) -> list[Path]:
     """`numbers` as `<stem>.csv`, and `shown` as `<stem>.md` and `<stem>.tex` (a booktabs table)."""
     paths = [stem.with_suffix(".csv"), stem.with_suffix(".md"), stem.with_suffix(".tex")]
-    atomic_write_bytes(paths[0], numbers.to_csv(index=False, lineterminator="\n").encode())
+    write_csv(numbers, paths[0])
     atomic_write_bytes(paths[1], (shown.to_markdown(index=False) + "\n").encode())
     latex = (shown.style.hide(axis="index").format(escape="latex").format_index(escape="latex", axis=1)
              .to_latex(caption=caption, hrules=True, position="t", position_float="centering"))
