@@ -1,10 +1,16 @@
-"""Stacked MLPs: K independent networks of one shape evaluated with batched matrix products.
+"""Stacked MLPs: K independent networks of one shape evaluated with batched matrix products, and their gradients
+written out by hand.
 
 All agents' actors form one ensemble and all agents' critics another, so a forward pass for every agent is a
 handful of `baddbmm` calls instead of 2N small networks. Inputs are (K, batch, in_features); member k only ever
 sees row k, and its parameters get gradients from its own loss only, so the ensemble trains exactly as K
 separate networks would (Adam is elementwise). Members whose true input is narrower than `in_features` see
 zero-padded inputs, and the weights on those zeros never receive a gradient.
+
+The learners' update round is the hot path of training, so its backward passes are explicit products here
+rather than autograd's: no graph is recorded, the products take the layouts that are fast on CPU, and callers
+compute only the input gradients they use (the critics' action columns, never their observation columns).
+`tests/test_learner.py` checks every gradient, and whole update rounds, against autograd.
 """
 
 from __future__ import annotations
@@ -14,6 +20,37 @@ import math
 
 import torch
 from torch import Tensor, nn
+
+# below this many output columns a product runs about 3x faster on CPU with the weight stored output-major
+NARROW = 16
+
+
+def linear(x: Tensor, weight: Tensor, bias: Tensor) -> Tensor:
+    """bias + x @ weight for (K, batch, in) inputs, (K, in, out) weights and (K, 1, out) biases."""
+    if weight.shape[-1] == 1:  # a single output (a Q value): a product and a sum is 2x faster than a bmm
+        return (x * weight.transpose(1, 2)).sum(-1, keepdim=True) + bias
+    if weight.shape[-1] < NARROW:
+        weight = weight.transpose(1, 2).contiguous().transpose(1, 2)
+    return torch.baddbmm(bias, x, weight)
+
+
+def input_gradient(grad: Tensor, weight: Tensor) -> Tensor:
+    """grad @ weight^T, the gradient of a layer's inputs from the gradient of its outputs."""
+    if weight.shape[-1] == 1:  # an outer product: broadcasting is 2x faster than a bmm with one inner column
+        return grad * weight.transpose(1, 2)
+    return torch.bmm(grad, weight.transpose(1, 2))
+
+
+def weight_gradient(x: Tensor, grad: Tensor) -> Tensor:
+    """x^T @ grad, the gradient of a (K, in, out) weight whose layer saw inputs x and got output gradients grad."""
+    if grad.shape[-1] < NARROW:  # (grad^T x)^T: the narrow side as the product's rows is 4x faster on CPU
+        return torch.bmm(grad.transpose(1, 2), x).transpose(1, 2).contiguous()
+    return torch.bmm(x.transpose(1, 2), grad)
+
+
+def relu_backward(grad: Tensor, output: Tensor) -> Tensor:
+    """grad where the ReLU's output is positive, else 0; one fused pass (torch.where with a scalar is ~20x slower)."""
+    return torch.ops.aten.threshold_backward(grad, output, 0)
 
 
 class EnsembleMLP(nn.Module):
@@ -39,13 +76,28 @@ class EnsembleMLP(nn.Module):
 
     def forward(self, x: Tensor) -> Tensor:
         """(K, batch, in_features) -> (K, batch, out_features)."""
-        last = len(self.weights) - 1
-        for layer, (weight, bias) in enumerate(zip(self.weights, self.biases, strict=True)):
-            if weight.shape[-1] == 1:
-                # a single output (a Q value) as a product and sum: 3x faster on CPU than a one-column bmm
-                x = (x * weight.transpose(1, 2)).sum(-1, keepdim=True) + bias
-            else:
-                x = torch.baddbmm(bias, x, weight)
-            if layer < last:
-                x = x.relu_()  # in place: the product's backward needs its inputs, not its output
-        return x
+        return self.from_first_layer(linear(x, self.weights[0], self.biases[0]))[0]
+
+    def from_first_layer(self, pre_activation: Tensor) -> tuple[Tensor, list[Tensor]]:
+        """The network from its first layer's pre-activation (K, batch, hidden[0]), which it overwrites, on: the
+        output, and the ReLU outputs that `backward` needs. Callers that build the first layer themselves (the
+        critics, whose first layer is split into observation and action columns) start here."""
+        hidden = [pre_activation.relu_()]
+        for weight, bias in zip(self.weights[1:-1], self.biases[1:-1], strict=True):
+            hidden.append(linear(hidden[-1], weight, bias).relu_())
+        return linear(hidden[-1], self.weights[-1], self.biases[-1]), hidden
+
+    def backward(self, hidden: list[Tensor], grad: Tensor) -> tuple[list[Tensor], list[Tensor], Tensor]:
+        """Back from output gradients (K, batch, out) through every layer but the first: the gradients of
+        weights[1:] and biases[1:], and the gradient of the first layer's pre-activation."""
+        weight_grads, bias_grads = [], []
+        for layer in range(len(self.weights) - 1, 0, -1):
+            weight_grads.append(weight_gradient(hidden[layer - 1], grad))
+            bias_grads.append(grad.sum(1, keepdim=True))
+            grad = relu_backward(input_gradient(grad, self.weights[layer]), hidden[layer - 1])
+        return weight_grads[::-1], bias_grads[::-1], grad
+
+    def gradients(self, x: Tensor, hidden: list[Tensor], grad: Tensor) -> list[Tensor]:
+        """Every parameter's gradient, in `parameters()` order, for inputs x and output gradients grad."""
+        weight_grads, bias_grads, first = self.backward(hidden, grad)
+        return [weight_gradient(x, first), *weight_grads, first.sum(1, keepdim=True), *bias_grads]

@@ -17,8 +17,8 @@ from torch import Tensor
 from torch.nn import functional
 
 from agents import maal
-from agents.ensemble import EnsembleMLP
-from agents.replay import Batch, ReplayBuffer
+from agents.ensemble import EnsembleMLP, linear
+from agents.replay import ReplayBuffer
 from arena.scenarios import ScenarioSpec
 
 ALGORITHMS = ("maddpg", "m3ddpg", "ddpg")
@@ -90,6 +90,41 @@ def clip_per_member(grads: list[Tensor], max_norm: float) -> list[Tensor]:
     return clipped
 
 
+class CriticsAt:
+    """Every learner's critic at fixed observations obs (K, b, N, max_obs), for any number of action sets.
+
+    The first layer is split into its observation and action columns: the observation product is computed once
+    here and reused for every set of actions evaluated at these observations (MAAL takes dQ/da at one point and
+    Q at another), and gradients are taken with respect to the action columns only.
+    """
+
+    def __init__(self, critics: EnsembleMLP, obs: Tensor, mask: Tensor | None) -> None:
+        self.critics = critics
+        weight = critics.weights[0] if mask is None else critics.weights[0] * mask
+        split = obs.shape[-2] * obs.shape[-1]
+        self.action_weight = weight[:, split:]  # (K, N * A, hidden)
+        self.observed = linear(obs.flatten(2), weight[:, :split], critics.biases[0])
+
+    def forward(self, actions: Tensor) -> tuple[Tensor, list[Tensor]]:
+        """Q (K, b) at actions (K, b, N, A), and the ReLU outputs that the gradients below need."""
+        q, hidden = self.critics.from_first_layer(torch.baddbmm(self.observed, actions.flatten(2), self.action_weight))
+        return q[..., 0], hidden
+
+    def action_gradient(self, actions: Tensor) -> Tensor:
+        """dQ_k/da (K, b, N, A) at actions, per sample: the direction MAAL perturbs against."""
+        q, hidden = self.forward(actions)
+        first = self.critics.backward(hidden, torch.ones_like(q)[..., None])[2]
+        return torch.bmm(first, self.action_weight.transpose(1, 2)).view_as(actions)
+
+    def own_action_gradient(self, hidden: list[Tensor], grad: Tensor) -> Tensor:
+        """Learner k's gradient (K, b, A) with respect to its own agent k's action, for output gradients grad (K, b)
+        at the point `forward` saw."""
+        first = self.critics.backward(hidden, grad[..., None])[2]
+        k = self.action_weight.shape[0]  # learner k is agent k: its action columns are block k of N = K
+        own_weight = self.action_weight.unflatten(1, (k, -1)).diagonal(dim1=0, dim2=1).permute(2, 0, 1)  # (K, A, h)
+        return torch.bmm(first, own_weight.transpose(1, 2))
+
+
 class Learner:
     """Actors, critics, their targets and optimisers for all N agents of a scenario."""
 
@@ -109,15 +144,16 @@ class Learner:
         critic_in = n * self.max_obs + n * act
         joint = sum(obs_dims) + n * act
 
-        # a DDPG critic is local, Q_i(o_i, a_i): the centralised input with everything else masked to zero
-        mask = torch.ones(n, 1, critic_in, dtype=dtype)
+        # a DDPG critic is local, Q_i(o_i, a_i): the centralised critic with the first-layer weights on everything
+        # else masked to zero (and their gradients too, so they never move)
+        mask = torch.ones(n, critic_in, 1, dtype=dtype)
         critic_fan_in = []
         for i, algo in enumerate(self.algorithms):
             if algo == "ddpg":
                 mask[i] = 0.0
-                mask[i, 0, i * self.max_obs:(i + 1) * self.max_obs] = 1.0
+                mask[i, i * self.max_obs:(i + 1) * self.max_obs] = 1.0
                 start = n * self.max_obs + i * act
-                mask[i, 0, start:start + act] = 1.0
+                mask[i, start:start + act] = 1.0
                 critic_fan_in.append(obs_dims[i] + act)
             else:
                 critic_fan_in.append(joint)
@@ -145,7 +181,8 @@ class Learner:
             self.critic_rates = torch.where(minimax & others, hp.alpha, 0.0).to(dtype)
             self.actor_rates = torch.zeros_like(rates)
         self.critic_rates, self.actor_rates = self.critic_rates.to(self.device), self.actor_rates.to(self.device)
-        self.eye = torch.eye(n, dtype=torch.bool, device=self.device)[:, None, :, None]  # (K, 1, N, 1)
+        # fixed at construction, so the update round never reads a device value to decide its path
+        self.critic_maal, self.actor_maal = bool(self.critic_rates.any()), bool(self.actor_rates.any())
 
     # ---- acting ----------------------------------------------------------------------------------------------
 
@@ -162,51 +199,74 @@ class Learner:
 
     # ---- learning --------------------------------------------------------------------------------------------
 
+    def critics_at(self, critics: EnsembleMLP, obs: Tensor) -> CriticsAt:
+        return CriticsAt(critics, obs, self.critic_mask)
+
     def q(self, critics: EnsembleMLP, obs: Tensor, actions: Tensor) -> Tensor:
         """Q_k(x_k, a_k) for every learner k: obs (K, b, N, max_obs), actions (K, b, N, A) -> (K, b)."""
-        inputs = torch.cat((obs.flatten(2), actions.flatten(2)), -1)
-        if self.critic_mask is not None:
-            inputs = inputs * self.critic_mask
-        return critics(inputs)[..., 0]
+        return self.critics_at(critics, obs).forward(actions)[0]
 
+    @torch.no_grad()
     def update(self, replay: ReplayBuffer, generator: torch.Generator) -> dict[str, Tensor]:
-        """One update round: for every learner a critic step and an actor step, then Polyak averaging."""
-        hp, n = self.hp, self.spec.num_agents
-        batch: Batch = replay.sample((n, hp.batch_size), generator)
+        """One update round: for every learner a critic step and an actor step, then Polyak averaging.
+
+        The gradients are the explicit products of `agents.ensemble`; no autograd graph is built.
+        """
+        hp, n, b = self.hp, self.spec.num_agents, self.hp.batch_size
+        rows = replay.sample((n, b), generator)  # learner k's minibatch is rows[k]
+        batch = replay.split(rows)
         rewards = batch.rewards.diagonal(dim1=0, dim2=2).T  # learner k's own reward on its batch, (K, b)
 
-        # Eq. 14: the target under perturbed target actions a'*_j = mu'_j(o'_j) + eps'_j, from the target critic
-        with torch.no_grad():
-            next_logits = self.target_actors(batch.next_obs.permute(2, 0, 1, 3).flatten(1, 2))
-            next_actions = gumbel_softmax(next_logits.view(n, n, hp.batch_size, -1).permute(1, 2, 0, 3), generator)
-        if bool(self.critic_rates.any()):
-            next_actions = maal.perturb(lambda a: self.q(self.target_critics, batch.next_obs, a), next_actions,
-                                        self.critic_rates, hp.maal_steps)
-        with torch.no_grad():  # `done` is always 0: the value bootstraps through the 25-step limit
-            target = rewards + hp.gamma * self.q(self.target_critics, batch.next_obs, next_actions)
-        critic_loss = (self.q(self.critics, batch.obs, batch.actions) - target).square().mean(1)
-        self._step(self.critic_optimizer, self.critics, critic_loss.sum())
+        # Eq. 14: the target under perturbed target actions a'*_j = mu'_j(o'_j) + eps'_j, from the target critic.
+        # Target actor j acts on agent j's next observation in every learner's batch: (N, K * b, A).
+        next_logits = self.target_actors(batch.next_obs.flatten(0, 1).transpose(0, 1))
+        next_actions = gumbel_softmax(next_logits, generator).view(n, n, b, -1).permute(1, 2, 0, 3).contiguous()
+        target_critics = self.critics_at(self.target_critics, batch.next_obs)
+        if self.critic_maal:
+            next_actions = maal.perturb(target_critics.action_gradient, next_actions, self.critic_rates,
+                                        hp.maal_steps)
+        # `done` is always 0: the value bootstraps through the 25-step limit
+        target = rewards + hp.gamma * target_critics.forward(next_actions)[0]
 
-        # Eq. 13: the actor's fresh action against the buffer's other actions, perturbed at that point
+        # the critic step on the mean squared TD error, at the buffer's actions
+        inputs = replay.observations_and_actions(rows)
+        first_weight = self.critics.weights[0]
+        if self.critic_mask is not None:
+            first_weight = first_weight * self.critic_mask
+        q, hidden = self.critics.from_first_layer(linear(inputs, first_weight, self.critics.biases[0]))
+        error = q[..., 0] - target
+        critic_grads = self.critics.gradients(inputs, hidden, (2.0 / b) * error[..., None])
+        if self.critic_mask is not None:
+            critic_grads[0] = critic_grads[0] * self.critic_mask
+        self._step(self.critic_optimizer, critic_grads)
+
+        # Eq. 13: the actor's fresh action against the buffer's other actions, perturbed at that point, under the
+        # critic just stepped (as the released code orders them)
         own_obs = batch.obs.diagonal(dim1=0, dim2=2).permute(2, 0, 1)  # (K, b, max_obs)
-        logits = self.actors(own_obs)
+        logits, actor_hidden = self.actors.from_first_layer(linear(own_obs, self.actors.weights[0],
+                                                                   self.actors.biases[0]))
         own = gumbel_softmax(logits, generator)
-        actions = torch.where(self.eye, own[:, :, None], batch.actions)
-        if bool(self.actor_rates.any()):
-            actions = maal.perturb(lambda a: self.q(self.critics, batch.obs, a), actions, self.actor_rates,
-                                   hp.maal_steps)
-        actor_loss = -self.q(self.critics, batch.obs, actions).mean(1) + hp.actor_reg * logits.square().mean((1, 2))
-        self._step(self.actor_optimizer, self.actors, actor_loss.sum())
+        actions = batch.actions.contiguous()
+        actions.diagonal(dim1=0, dim2=2).copy_(own.permute(1, 2, 0))  # learner k's own action in row k
+        critics = self.critics_at(self.critics, batch.obs)
+        if self.actor_maal:
+            actions = maal.perturb(critics.action_gradient, actions, self.actor_rates, hp.maal_steps)
+        q, hidden = critics.forward(actions)
+        # loss_k = -mean_b Q_k + actor_reg * mean(logits_k^2); the perturbation carries no gradient, so dloss/dQ
+        # reaches only the own action, then the softmax of the Gumbel-perturbed logits
+        own_grad = critics.own_action_gradient(hidden, torch.full_like(q, -1.0 / b))
+        logit_grad = own * (own_grad - (own_grad * own).sum(-1, keepdim=True))
+        logit_grad += (2.0 * hp.actor_reg / logits[0].numel()) * logits
+        self._step(self.actor_optimizer, self.actors.gradients(own_obs, actor_hidden, logit_grad))
+        actor_loss = -q.mean(1) + hp.actor_reg * logits.square().mean((1, 2))
 
-        with torch.no_grad():
-            torch._foreach_lerp_(list(self.target_critics.parameters()), list(self.critics.parameters()), hp.tau)
-            torch._foreach_lerp_(list(self.target_actors.parameters()), list(self.actors.parameters()), hp.tau)
-        return {"critic_loss": critic_loss.detach(), "actor_loss": actor_loss.detach()}
+        torch._foreach_lerp_(list(self.target_critics.parameters()), list(self.critics.parameters()), hp.tau)
+        torch._foreach_lerp_(list(self.target_actors.parameters()), list(self.actors.parameters()), hp.tau)
+        return {"critic_loss": error.square().mean(1), "actor_loss": actor_loss}
 
-    def _step(self, optimizer: torch.optim.Optimizer, network: EnsembleMLP, loss: Tensor) -> None:
-        params = list(network.parameters())
-        grads = torch.autograd.grad(loss, params)
-        for param, grad in zip(params, clip_per_member(list(grads), self.hp.grad_clip), strict=True):
+    def _step(self, optimizer: torch.optim.Optimizer, grads: list[Tensor]) -> None:
+        params = optimizer.param_groups[0]["params"]
+        for param, grad in zip(params, clip_per_member(grads, self.hp.grad_clip), strict=True):
             param.grad = grad
         optimizer.step()
 

@@ -25,20 +25,17 @@ def normalised(gradient: Tensor) -> Tensor:
     return gradient * torch.rsqrt(gradient.square().sum(-1, keepdim=True).clamp_min(NORM_EPSILON))
 
 
-def perturb(q: Callable[[Tensor], Tensor], actions: Tensor, rates: Tensor, steps: int = 1) -> Tensor:
+def perturb(gradient: Callable[[Tensor], Tensor], actions: Tensor, rates: Tensor, steps: int = 1) -> Tensor:
     """Worst-case perturbed actions for every learner.
 
-    q: maps actions (K, batch, N, A), learner k's view of every agent's action, to Q values (K, batch, ...) where
-    learner k's values depend only on row k. rates: (K, N), alpha_kj, zero on each learner's own agent (its own
-    action is never perturbed) and for learners without MAAL. Returns a* = a + eps with eps carrying no gradient;
-    gradients still flow through `actions` itself (the actor's own fresh action in Eq. 13).
+    gradient: maps actions (K, batch, N, A), learner k's view of every agent's action, to dQ_k/da of the same
+    shape, per sample (learner k's Q depends only on row k). rates: (K, N), alpha_kj, zero on each learner's own
+    agent (its own action is never perturbed) and for learners without MAAL. Returns a* = a + eps with eps
+    carrying no gradient; gradients still flow through `actions` itself (the actor's own fresh action in Eq. 13).
     """
     step_rates = (rates / steps)[:, None, :, None]  # (K, 1, N, 1)
     base = actions.detach()
     eps = torch.zeros_like(base)
     for _ in range(steps):
-        point = (base + eps).requires_grad_(True)
-        with torch.enable_grad():
-            (gradient,) = torch.autograd.grad(q(point).sum(), point)
-        eps = eps - step_rates * normalised(gradient)  # Eq. 16 (Eq. 12 with a fixed-norm step)
+        eps = eps - step_rates * normalised(gradient(base + eps))  # Eq. 16 (Eq. 12 with a fixed-norm step)
     return actions + eps

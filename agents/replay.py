@@ -44,12 +44,18 @@ class ReplayBuffer:
         self.cursor = (self.cursor + count) % self.capacity
         self.size = min(self.size + count, self.capacity)
 
-    def sample(self, shape: tuple[int, ...], generator: torch.Generator) -> Batch:
-        """Transitions at uniformly drawn rows, e.g. shape (learners, batch): one index set per learner,
-        shared by every agent's data within it (as the released MADDPG code samples)."""
+    def sample(self, shape: tuple[int, ...], generator: torch.Generator) -> Tensor:
+        """Rows (*shape, width) at uniformly drawn indices, e.g. shape (learners, batch): one index set per
+        learner, shared by every agent's data within it (as the released MADDPG code samples). `split` and
+        `observations_and_actions` view them without copying."""
         index = torch.randint(self.size, shape, generator=generator, device=self.rows.device)
         # index_select on the flat index is about twice as fast on CPU as advanced indexing
-        return self.split(self.rows.index_select(0, index.flatten()).unflatten(0, shape))
+        return self.rows.index_select(0, index.flatten()).unflatten(0, shape)
+
+    def observations_and_actions(self, rows: Tensor) -> Tensor:
+        """(..., N * max_obs + N * A): every agent's observation then every agent's action, side by side in a row
+        and so in the order a centralised critic reads them."""
+        return rows[..., : self.widths[0] + self.widths[1]]
 
     def state(self) -> dict[str, Tensor]:
         """The filled rows, for checkpoints that resume training."""

@@ -5,8 +5,9 @@ from __future__ import annotations
 
 import pytest
 import torch
+from torch.nn import functional
 
-from agents.ensemble import EnsembleMLP
+from agents.ensemble import EnsembleMLP, linear
 from agents.learner import Hyperparameters, Learner, clip_per_member, gumbel_softmax
 from agents.replay import Batch, ReplayBuffer
 from arena.scenarios import get
@@ -171,3 +172,101 @@ def test_bad_hyperparameters(field: str) -> None:
     with pytest.raises(ValueError, match="unknown algorithm"):
         make_learner("td3")
 
+
+
+# ---- the explicit gradients against autograd ----------------------------------------------------------------
+
+
+def test_ensemble_gradients_equal_autograd() -> None:
+    for out in (1, 5, 32):  # the single-output, narrow and wide layouts of agents.ensemble
+        ensemble = EnsembleMLP(3, 10, (8, 6), out, generator=torch.Generator().manual_seed(0), dtype=torch.float64)
+        x = torch.randn(3, 7, 10, dtype=torch.float64)
+        upstream = torch.randn(3, 7, out, dtype=torch.float64)
+        expected = torch.autograd.grad((ensemble(x) * upstream).sum(), list(ensemble.parameters()))
+        with torch.no_grad():
+            output, hidden = ensemble.from_first_layer(linear(x, ensemble.weights[0], ensemble.biases[0]))
+            actual = ensemble.gradients(x, hidden, upstream)
+        torch.testing.assert_close(output, ensemble(x))
+        for a, e in zip(actual, expected, strict=True):
+            torch.testing.assert_close(a, e, rtol=1e-12, atol=1e-12)
+
+
+def autograd_round(learner: Learner, replay: ReplayBuffer, generator: torch.Generator) -> None:
+    """One update round written plainly with autograd, drawing the same random numbers in the same order as
+    Learner.update: the oracle for its explicit gradients."""
+    hp, n, b = learner.hp, learner.spec.num_agents, learner.hp.batch_size
+
+    def forward(network: EnsembleMLP, x: torch.Tensor) -> torch.Tensor:
+        for layer, (weight, bias) in enumerate(zip(network.weights, network.biases, strict=True)):
+            x = x @ weight + bias
+            x = x.relu() if layer < len(network.weights) - 1 else x
+        return x
+
+    def q(critics: EnsembleMLP, obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        x = torch.cat((obs.flatten(2), actions.flatten(2)), -1)
+        if learner.critic_mask is not None:
+            x = x * learner.critic_mask.transpose(1, 2)
+        return forward(critics, x)[..., 0]
+
+    def perturb(critics: EnsembleMLP, obs: torch.Tensor, actions: torch.Tensor, rates: torch.Tensor) -> torch.Tensor:
+        eps = torch.zeros_like(actions)
+        for _ in range(hp.maal_steps):
+            point = (actions.detach() + eps).requires_grad_(True)
+            (gradient,) = torch.autograd.grad(q(critics, obs, point).sum(), point)
+            eps = eps - (rates / hp.maal_steps)[:, None, :, None] * functional.normalize(gradient, dim=-1, eps=1e-12)
+        return actions + eps
+
+    def step(optimizer: torch.optim.Optimizer, network: EnsembleMLP, loss: torch.Tensor) -> None:
+        params = list(network.parameters())
+        for param, grad in zip(params, clip_per_member(list(torch.autograd.grad(loss, params)), hp.grad_clip),
+                               strict=True):
+            param.grad = grad
+        optimizer.step()
+
+    batch = replay.split(replay.sample((n, b), generator))
+    rewards = batch.rewards.diagonal(dim1=0, dim2=2).T
+    next_logits = forward(learner.target_actors, batch.next_obs.flatten(0, 1).transpose(0, 1))
+    next_actions = gumbel_softmax(next_logits, generator).view(n, n, b, -1).permute(1, 2, 0, 3).detach()
+    if learner.critic_maal:
+        next_actions = perturb(learner.target_critics, batch.next_obs, next_actions, learner.critic_rates)
+    target = (rewards + hp.gamma * q(learner.target_critics, batch.next_obs, next_actions)).detach()
+    step(learner.critic_optimizer, learner.critics,
+         (q(learner.critics, batch.obs, batch.actions) - target).square().mean(1).sum())
+    logits = forward(learner.actors, batch.obs.diagonal(dim1=0, dim2=2).permute(2, 0, 1))
+    own = gumbel_softmax(logits, generator)
+    eye = torch.eye(n, dtype=torch.bool)[:, None, :, None]
+    actions = torch.where(eye, own[:, :, None], batch.actions)
+    if learner.actor_maal:
+        actions = perturb(learner.critics, batch.obs, actions, learner.actor_rates)
+    step(learner.actor_optimizer, learner.actors,
+         (-q(learner.critics, batch.obs, actions).mean(1) + hp.actor_reg * logits.square().mean((1, 2))).sum())
+    with torch.no_grad():
+        for target_net, online in ((learner.target_critics, learner.critics), (learner.target_actors, learner.actors)):
+            for t, p in zip(target_net.parameters(), online.parameters(), strict=True):
+                t.lerp_(p, hp.tau)
+
+
+@pytest.mark.parametrize(("scenario", "algorithms", "hp"), [
+    ("predator-prey", "maddpg", {}),
+    ("predator-prey", "m3ddpg", {"alpha": 0.1, "alpha_team": 0.01}),
+    ("predator-prey", "m3ddpg", {"alpha": 0.1, "maal_variant": "reference-code"}),
+    ("keep-away", "m3ddpg", {"alpha": 0.05, "maal_steps": 3}),
+    ("covert-communication", "ddpg", {}),
+    ("physical-deception", {"adversary_0": "ddpg", "agent_0": "maddpg", "agent_1": "m3ddpg"}, {"alpha": 0.1}),
+])
+def test_update_round_equals_autograd(scenario: str, algorithms: str | dict[str, str], hp: dict) -> None:
+    """Three update rounds with the explicit gradients equal three written with autograd, in float64, for every
+    algorithm and MAAL variant (predator-prey's prey has a narrower observation: padding is covered)."""
+    spec = get(scenario)
+    algos = algorithms if isinstance(algorithms, dict) else dict.fromkeys(spec.agents, algorithms)
+    learners = [Learner(spec, algos, Hyperparameters(batch_size=64, **hp), torch.Generator().manual_seed(0),
+                        dtype=torch.float64) for _ in range(2)]
+    replay = filled_replay(learners[0]).rows.double()
+    buffer = ReplayBuffer(replay.shape[0], spec.num_agents, learners[0].max_obs, spec.act_dim, dtype=torch.float64)
+    buffer.add(buffer.split(replay))
+    explicit, oracle = torch.Generator().manual_seed(5), torch.Generator().manual_seed(5)
+    for _ in range(3):
+        learners[0].update(buffer, explicit)
+        autograd_round(learners[1], buffer, oracle)
+    for a, b in zip(parameters(learners[0]), parameters(learners[1]), strict=True):
+        torch.testing.assert_close(a, b, rtol=1e-9, atol=1e-11)

@@ -19,6 +19,11 @@ def quadratic_q(weights: torch.Tensor):
     return q
 
 
+def quadratic_gradient(weights: torch.Tensor):
+    """dQ/da of quadratic_q, per sample: what the learners' critics hand to maal.perturb."""
+    return lambda actions: weights[:, None] + CURVATURE * actions
+
+
 def setup(seed: int = 0):
     g = torch.Generator().manual_seed(seed)
     actions = torch.rand(K, B, N, A, generator=g, dtype=torch.float64)
@@ -29,51 +34,51 @@ def setup(seed: int = 0):
 
 def test_each_perturbed_action_moves_by_exactly_its_rate() -> None:
     actions, weights, rates = setup()
-    perturbed = maal.perturb(quadratic_q(weights), actions, rates)
+    perturbed = maal.perturb(quadratic_gradient(weights), actions, rates)
     moved = (perturbed - actions).norm(dim=-1)  # (K, B, N)
     torch.testing.assert_close(moved, rates[:, None, :].expand(K, B, N), rtol=0, atol=1e-12)
 
 
 def test_the_learners_own_action_is_never_perturbed() -> None:
     actions, weights, rates = setup()
-    perturbed = maal.perturb(quadratic_q(weights), actions, rates)
+    perturbed = maal.perturb(quadratic_gradient(weights), actions, rates)
     for k in range(K):
         assert torch.equal(perturbed[k, :, k], actions[k, :, k])
 
 
 def test_the_perturbation_points_down_the_gradient() -> None:
     actions, weights, rates = setup()
-    q = quadratic_q(weights)
-    perturbed = maal.perturb(q, actions, rates)
+    q, dq = quadratic_q(weights), quadratic_gradient(weights)
+    perturbed = maal.perturb(dq, actions, rates)
     gradient = weights[:, None] + CURVATURE * actions  # dQ/da of the quadratic
     expected = actions - rates[:, None, :, None] * gradient / gradient.norm(dim=-1, keepdim=True)
     torch.testing.assert_close(perturbed, expected, rtol=0, atol=1e-12)
     # to first order Q decreases: a small step lowers every learner's Q
-    small = maal.perturb(q, actions, rates * 1e-3)
+    small = maal.perturb(dq, actions, rates * 1e-3)
     assert (q(small) < q(actions)).all()
 
 
 def test_gradients_do_not_flow_through_the_perturbation() -> None:
     actions, weights, rates = setup()
     actions.requires_grad_(True)
-    perturbed = maal.perturb(quadratic_q(weights), actions, rates)
+    perturbed = maal.perturb(quadratic_gradient(weights), actions, rates)
     (gradient,) = torch.autograd.grad(perturbed.sum(), actions)
     assert torch.equal(gradient, torch.ones_like(actions))  # d(a + stop_gradient(eps)) / da = 1
 
 
 def test_zero_rates_change_nothing_even_for_a_zero_gradient() -> None:
     actions, weights, _ = setup()
-    flat = maal.perturb(lambda a: torch.zeros(K, B, dtype=a.dtype) + 0 * a.sum((-1, -2)), actions,
-                        torch.full((K, N), 0.1, dtype=torch.float64))
+    flat = maal.perturb(torch.zeros_like, actions, torch.full((K, N), 0.1, dtype=torch.float64))
     assert torch.equal(flat, actions)  # zero gradient: zero perturbation, not NaN (tf.nn.l2_normalize)
-    assert torch.equal(maal.perturb(quadratic_q(weights), actions, torch.zeros(K, N, dtype=torch.float64)), actions)
+    still = maal.perturb(quadratic_gradient(weights), actions, torch.zeros(K, N, dtype=torch.float64))
+    assert torch.equal(still, actions)
 
 
 def test_k_steps_of_alpha_over_k() -> None:
     actions, weights, rates = setup()
-    q = quadratic_q(weights)
-    one = maal.perturb(q, actions, rates, steps=1)
-    four = maal.perturb(q, actions, rates, steps=4)
+    q, dq = quadratic_q(weights), quadratic_gradient(weights)
+    one = maal.perturb(dq, actions, rates, steps=1)
+    four = maal.perturb(dq, actions, rates, steps=4)
     assert ((four - actions).norm(dim=-1) <= rates[:, None, :] + 1e-12).all()  # at most alpha in total
     assert not torch.allclose(one, four)
     manual = actions.clone()
