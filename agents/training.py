@@ -49,6 +49,7 @@ class TrainConfig:
     device: str = "cpu"
     log_every: int = 1000
     save_every: int = 10_000
+    compile: bool = False  # torch.compile the update round and the env step
     hp: Hyperparameters = field(default_factory=Hyperparameters)
 
     def __post_init__(self) -> None:
@@ -72,7 +73,7 @@ class TrainConfig:
         return {"scenario": self.scenario, "normal_algo": self.normal_algo, "adversary_algo": self.adversary_algo,
                 "seed": self.seed, "episodes": self.episodes, "num_envs": self.num_envs, "profile": self.profile,
                 "device": self.device, "log_every": self.log_every, "save_every": self.save_every,
-                "hyperparameters": self.hp.as_dict()}
+                "compile": self.compile, "hyperparameters": self.hp.as_dict()}
 
 
 @dataclass
@@ -106,7 +107,7 @@ class Run:
         self.act_generator = torch.Generator(device=device).manual_seed(streams[1])
         self.update_generator = torch.Generator(device=device).manual_seed(streams[2])
         self.env_seed = streams[3]
-        self.learner = Learner(self.spec, config.algorithms(), hp, init, device=device)
+        self.learner = Learner(self.spec, config.algorithms(), hp, init, device=device, compile=config.compile)
         self.replay = ReplayBuffer(hp.buffer_size, self.spec.num_agents, self.learner.max_obs, self.spec.act_dim,
                                    device=device)
         self.envs: dict[int, BatchedEnv] = {}
@@ -117,7 +118,7 @@ class Run:
     def env(self, num_envs: int) -> BatchedEnv:
         if num_envs not in self.envs:
             env = make(self.spec.name, num_envs, profile=self.config.profile, device=self.config.device,
-                       seed=self.env_seed + num_envs)
+                       seed=self.env_seed + num_envs, compile=self.config.compile)
             if self.envs:  # a smaller final batch continues the same stream of world draws
                 env.generator.set_state(next(iter(self.envs.values())).generator.get_state())
             self.envs[num_envs] = env

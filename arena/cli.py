@@ -184,6 +184,10 @@ def train(
     hidden: Annotated[str, typer.Option(help="Hidden layer sizes, comma-separated.")] = "64,64",
     log_every: Annotated[int, typer.Option(help="Episodes per learning-curve row.")] = 1000,
     save_every: Annotated[int, typer.Option(help="Episodes between intermediate checkpoints.")] = 10_000,
+    compile: Annotated[bool, typer.Option("--compile", help="torch.compile the update round and the env step: "
+                                          "about 15-20% faster on CPU after 10-30 s of compilation; needs a C++ "
+                                          "compiler on CPU. Results are as repeatable, but not bit-identical to an "
+                                          "eager run.")] = False,
 ) -> None:
     """Train MADDPG / M3DDPG / DDPG teams on a scenario and write checkpoints the arena can load."""
     import time
@@ -203,9 +207,11 @@ def train(
                              maal_variant=maal_variant, maal_steps=maal_steps)
         config = TrainConfig(scenario, normal_algo=normal_algo or algo, adversary_algo=adversary_algo or algo,
                              seed=seed, episodes=episodes, num_envs=num_envs, profile=profile, device=device,
-                             log_every=log_every, save_every=save_every, hp=hp)
+                             log_every=log_every, save_every=save_every, compile=compile, hp=hp)
     except ValueError as error:
         fail(str(error))
+    if compile and not device.startswith("cuda"):
+        check_cxx_compiler()
     if jobs < 1:
         fail(f"--jobs must be at least 1, got {jobs}")
     if device.startswith("cuda"):
@@ -283,6 +289,17 @@ def load_teams(population: list[Path] | None, scenarios: list[str]) -> dict[str,
         return require_teams(members, scenarios)
     except (PopulationError, CheckpointError) as error:
         fail(str(error))
+
+
+def check_cxx_compiler() -> None:
+    """`--compile` on CPU builds C++ kernels: say so in one line, before any work, when there is no compiler."""
+    import os
+    import shutil
+
+    compiler = os.environ.get("CXX", "g++")  # where Inductor looks first
+    if shutil.which(compiler) is None:
+        fail(f"--compile on CPU needs a C++ compiler and {compiler!r} is not on PATH; install g++ (or set CXX), "
+             "or train without --compile")
 
 
 def check_run_options(backend: str, scheduler: str | None, jobs: int | None, device: str) -> int:

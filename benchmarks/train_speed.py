@@ -1,11 +1,13 @@
 """Training speed: the paper's whole budget next to this machine's matmul rate and the budget's FLOP count.
 
     python benchmarks/train_speed.py [--env predator-prey] [--algos maddpg,m3ddpg] [--episodes 60000]
+                                     [--num-envs 100] [--compile]
 
 Prints the sustained float32 matmul rate (a 2048^3 product), the FLOPs of one update round and of one acting
 step (counted by torch's FlopCounterMode), the budget's total FLOPs and the floor they imply at that rate, then
 trains each algorithm for the budget and reports wall time, env-steps/s and update rounds/s. The issue's goal:
-within 2x of the floor, and M3DDPG within 1.5x of MADDPG.
+within 2x of the floor, and M3DDPG within 1.5x of MADDPG. With --compile the wall time includes torch.compile's
+one-off compilation (10-30 s when its on-disk cache is cold, a few seconds when warm).
 """
 
 from __future__ import annotations
@@ -56,17 +58,20 @@ def main() -> None:
     parser.add_argument("--algos", default="maddpg,m3ddpg")
     parser.add_argument("--episodes", type=int, default=60_000)
     parser.add_argument("--num-envs", type=int, default=100)
+    parser.add_argument("--compile", action="store_true", help="train with torch.compile (arena train --compile)")
     args = parser.parse_args()
     hp = Hyperparameters()
     rate = matmul_rate()
-    print(f"# {os.cpu_count()} cores, torch {torch.__version__}, {torch.get_num_threads()} threads")
+    print(f"# {os.cpu_count()} cores, torch {torch.__version__}, {torch.get_num_threads()} threads, "
+          f"{args.num_envs} parallel worlds, {'compiled' if args.compile else 'eager'}")
     print(f"matmul rate (2048^3 float32): {rate / 1e9:.1f} GFLOP/s")
     transitions = args.episodes * MAX_CYCLES
     times = {}
     for algo in args.algos.split(","):
         per_round, per_step = flops_per_round_and_step(args.env, algo, hp, args.num_envs)
         config = TrainConfig(args.env, normal_algo=algo, adversary_algo=algo, episodes=args.episodes,
-                             num_envs=args.num_envs, log_every=args.episodes, save_every=args.episodes)
+                             num_envs=args.num_envs, log_every=args.episodes, save_every=args.episodes,
+                             compile=args.compile)
         with tempfile.TemporaryDirectory() as out:
             start = time.perf_counter()
             path = train(config, os.path.join(out, "run"))

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 
@@ -14,9 +15,9 @@ TINY = ["--batch-size", "64", "--buffer-size", "20000", "--learning-starts", "50
         "--log-every", "100", "--save-every", "100"]
 
 
-def arena(*args: str, timeout: int = 300) -> subprocess.CompletedProcess:
+def arena(*args: str, timeout: int = 300, env: dict[str, str] | None = None) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "arena.cli", *args], capture_output=True, text=True,
-                          timeout=timeout)
+                          timeout=timeout, env=env)
 
 
 def test_train_writes_a_loadable_checkpoint(tmp_path) -> None:
@@ -65,3 +66,15 @@ def test_bad_values_get_one_line(args: list[str], message: str) -> None:
     assert done.returncode != 0
     assert "Traceback" not in done.stderr + done.stdout
     assert done.stderr.strip().count("\n") == 0 and message in done.stderr, done.stderr
+
+
+def test_compiled_training_and_a_missing_compiler(tmp_path) -> None:
+    out = tmp_path / "compiled"
+    done = arena("train", "--env", "keep-away", "--algo", "m3ddpg", "--alpha", "0.1", "--episodes", "100",
+                 "--compile", "--out", str(out), *TINY)
+    assert done.returncode == 0, done.stderr
+    assert json.loads((out / "meta.json").read_text())["training"]["compile"] is True
+    no_compiler = arena("train", "--env", "keep-away", "--compile", "--out", str(tmp_path / "never"), timeout=60,
+                        env={**os.environ, "CXX": "/nonexistent/c++"})
+    assert no_compiler.returncode != 0 and "Traceback" not in no_compiler.stderr
+    assert "needs a C++ compiler" in no_compiler.stderr and not (tmp_path / "never").exists()

@@ -270,3 +270,16 @@ def test_update_round_equals_autograd(scenario: str, algorithms: str | dict[str,
         autograd_round(learners[1], buffer, oracle)
     for a, b in zip(parameters(learners[0]), parameters(learners[1]), strict=True):
         torch.testing.assert_close(a, b, rtol=1e-9, atol=1e-11)
+
+
+def test_compiled_update_round_matches_eager() -> None:
+    """`compile=True` (torch.compile of the gradients and the Adam step) gives the eager round's parameters to
+    float32 rounding: the same random numbers, the same algorithm."""
+    spec = get("keep-away")
+    hp = Hyperparameters(batch_size=64, alpha=0.1)
+    learners = [Learner(spec, dict.fromkeys(spec.agents, "m3ddpg"), hp, torch.Generator().manual_seed(0),
+                        compile=compiled) for compiled in (False, True)]
+    replay = filled_replay(learners[0])
+    results = [run_rounds(learner, replay) for learner in learners]
+    for eager, compiled in zip(*results, strict=True):
+        torch.testing.assert_close(compiled, eager, rtol=1e-4, atol=1e-5)
