@@ -74,30 +74,45 @@ class EnsembleMLP(nn.Module):
             self.weights.append(nn.Parameter(weight.to(device)))
             self.biases.append(nn.Parameter(torch.zeros(members, 1, fan_out, dtype=dtype, device=device)))
 
-    def forward(self, x: Tensor) -> Tensor:
-        """(K, batch, in_features) -> (K, batch, out_features)."""
-        return self.from_first_layer(linear(x, self.weights[0], self.biases[0]))[0]
+    def forward(self, x: Tensor, feature_major: bool = False) -> Tensor:
+        """(K, batch, in_features) -> (K, batch, out_features), or (K, out_features, batch) if feature_major."""
+        return self.from_first_layer(linear(x, self.weights[0], self.biases[0]), feature_major)[0]
 
-    def from_first_layer(self, pre_activation: Tensor) -> tuple[Tensor, list[Tensor]]:
+    def from_first_layer(self, pre_activation: Tensor, feature_major: bool = False) -> tuple[Tensor, list[Tensor]]:
         """The network from its first layer's pre-activation (K, batch, hidden[0]), which it overwrites, on: the
         output, and the ReLU outputs that `backward` needs. Callers that build the first layer themselves (the
-        critics, whose first layer is split into observation and action columns) start here."""
+        critics, whose first layer is split into observation and action columns) start here.
+
+        feature_major=True gives the output as (K, out_features, batch): for a narrow output (5 action logits)
+        the layout in which work along the features, a softmax, vectorises over the batch.
+        """
         hidden = [pre_activation.relu_()]
         for weight, bias in zip(self.weights[1:-1], self.biases[1:-1], strict=True):
             hidden.append(linear(hidden[-1], weight, bias).relu_())
-        return linear(hidden[-1], self.weights[-1], self.biases[-1]), hidden
+        weight, bias = self.weights[-1], self.biases[-1]
+        if feature_major:
+            return torch.baddbmm(bias.transpose(1, 2), weight.transpose(1, 2), hidden[-1].transpose(1, 2)), hidden
+        return linear(hidden[-1], weight, bias), hidden
 
-    def backward(self, hidden: list[Tensor], grad: Tensor) -> tuple[list[Tensor], list[Tensor], Tensor]:
-        """Back from output gradients (K, batch, out) through every layer but the first: the gradients of
-        weights[1:] and biases[1:], and the gradient of the first layer's pre-activation."""
-        weight_grads, bias_grads = [], []
-        for layer in range(len(self.weights) - 1, 0, -1):
+    def backward(self, hidden: list[Tensor], grad: Tensor,
+                 feature_major: bool = False) -> tuple[list[Tensor], list[Tensor], Tensor]:
+        """Back from output gradients (K, batch, out), or (K, out, batch) if feature_major, through every layer
+        but the first: the gradients of weights[1:] and biases[1:], and of the first layer's pre-activation."""
+        last = len(self.weights) - 1
+        if feature_major:  # the output layer in the transposed layout, then the usual one
+            weight_grads = [torch.bmm(grad, hidden[-1]).transpose(1, 2).contiguous()]
+            bias_grads = [grad.sum(2).unsqueeze(1)]
+            grad = relu_backward(torch.bmm(grad.transpose(1, 2), self.weights[last].transpose(1, 2)), hidden[-1])
+            last -= 1
+        else:
+            weight_grads, bias_grads = [], []
+        for layer in range(last, 0, -1):
             weight_grads.append(weight_gradient(hidden[layer - 1], grad))
             bias_grads.append(grad.sum(1, keepdim=True))
             grad = relu_backward(input_gradient(grad, self.weights[layer]), hidden[layer - 1])
         return weight_grads[::-1], bias_grads[::-1], grad
 
-    def gradients(self, x: Tensor, hidden: list[Tensor], grad: Tensor) -> list[Tensor]:
+    def gradients(self, x: Tensor, hidden: list[Tensor], grad: Tensor, feature_major: bool = False) -> list[Tensor]:
         """Every parameter's gradient, in `parameters()` order, for inputs x and output gradients grad."""
-        weight_grads, bias_grads, first = self.backward(hidden, grad)
+        weight_grads, bias_grads, first = self.backward(hidden, grad, feature_major)
         return [weight_gradient(x, first), *weight_grads, first.sum(1, keepdim=True), *bias_grads]

@@ -64,14 +64,14 @@ class Hyperparameters:
         return {**asdict(self), "hidden": list(self.hidden)}
 
 
-def softmax(logits: Tensor) -> Tensor:
+def softmax(logits: Tensor, dim: int = -1) -> Tensor:
     """softmax over the (short) action dimension, written out: torch.softmax over a last dimension of 5 is about
     3x slower on CPU than these three elementwise passes."""
-    e = (logits - logits.amax(-1, keepdim=True)).exp()
-    return e / e.sum(-1, keepdim=True)
+    e = (logits - logits.amax(dim, keepdim=True)).exp()
+    return e / e.sum(dim, keepdim=True)
 
 
-def gumbel_softmax(logits: Tensor, noise: torch.Generator | Tensor | None) -> Tensor:
+def gumbel_softmax(logits: Tensor, noise: torch.Generator | Tensor | None, dim: int = -1) -> Tensor:
     """softmax(logits - log(-log U)), U ~ Uniform(0, 1), temperature 1, no straight-through step: the released
     code's action sample, used for acting, for target actions and (reparameterised) in the actor loss. U is drawn
     from the generator `noise`, or is `noise` itself when that is a tensor of logits' shape."""
@@ -79,7 +79,7 @@ def gumbel_softmax(logits: Tensor, noise: torch.Generator | Tensor | None) -> Te
     # would give NaN, never occurs
     u = noise if isinstance(noise, Tensor) else torch.rand(logits.shape, generator=noise, dtype=logits.dtype,
                                                            device=logits.device)
-    return softmax(logits - torch.log(-torch.log(u)))
+    return softmax(logits - torch.log(-torch.log(u)), dim)
 
 
 def clip_per_member(grads: list[Tensor], max_norm: float) -> list[Tensor]:
@@ -119,12 +119,12 @@ class CriticsAt:
         return torch.bmm(first, self.action_weight.transpose(1, 2)).view_as(actions)
 
     def own_action_gradient(self, hidden: list[Tensor], grad: Tensor) -> Tensor:
-        """Learner k's gradient (K, b, A) with respect to its own agent k's action, for output gradients grad (K, b)
-        at the point `forward` saw."""
+        """Learner k's gradient with respect to its own agent k's action, feature-major (K, A, b), for output
+        gradients grad (K, b) at the point `forward` saw."""
         first = self.critics.backward(hidden, grad[..., None])[2]
         k = self.action_weight.shape[0]  # learner k is agent k: its action columns are block k of N = K
         own_weight = self.action_weight.unflatten(1, (k, -1)).diagonal(dim1=0, dim2=1).permute(2, 0, 1)  # (K, A, h)
-        return torch.bmm(first, own_weight.transpose(1, 2))
+        return torch.bmm(own_weight, first.transpose(1, 2))
 
 
 class Learner:
@@ -192,7 +192,6 @@ class Learner:
             # not bit-identical to it (fused kernels round differently).
             self.critic_gradients = torch.compile(self.critic_gradients, fullgraph=True, dynamic=False)
             self.actor_gradients = torch.compile(self.actor_gradients, fullgraph=True, dynamic=False)
-            self.clip = torch.compile(self.clip, dynamic=False)
 
     # ---- acting ----------------------------------------------------------------------------------------------
 
@@ -224,8 +223,8 @@ class Learner:
         """
         n, b, act = self.spec.num_agents, self.hp.batch_size, self.spec.act_dim
         rows = replay.sample((n, b), generator)  # learner k's minibatch is rows[k]
-        next_uniform = torch.rand((n, n * b, act), generator=generator, dtype=self.dtype, device=self.device)
-        own_uniform = torch.rand((n, b, act), generator=generator, dtype=self.dtype, device=self.device)
+        next_uniform = torch.rand((n, act, n * b), generator=generator, dtype=self.dtype, device=self.device)
+        own_uniform = torch.rand((n, act, b), generator=generator, dtype=self.dtype, device=self.device)
         batch = replay.split(rows)
         critic_grads, error = self.critic_gradients(batch, replay.observations_and_actions(rows), next_uniform)
         self._step(self.critic_optimizer, critic_grads)
@@ -236,14 +235,15 @@ class Learner:
         return {"critic_loss": error.square().mean(1), "actor_loss": actor_loss}
 
     def critic_gradients(self, batch: Batch, inputs: Tensor, next_uniform: Tensor) -> tuple[list[Tensor], Tensor]:
-        """The critics' gradients on the mean squared TD error, and the TD errors (K, b). inputs: the batch's
+        """The critics' clipped gradients on the mean squared TD error, and the TD errors (K, b). inputs: the batch's
         observations and actions side by side; next_uniform: the target actions' Gumbel noise, (N, K * b, A)."""
         hp, n, b = self.hp, self.spec.num_agents, self.hp.batch_size
         rewards = batch.rewards.diagonal(dim1=0, dim2=2).T  # learner k's own reward on its batch, (K, b)
         # Eq. 14: the target under perturbed target actions a'*_j = mu'_j(o'_j) + eps'_j, from the target critic.
         # Target actor j acts on agent j's next observation in every learner's batch: (N, K * b, A).
-        next_logits = self.target_actors(batch.next_obs.flatten(0, 1).transpose(0, 1))
-        next_actions = gumbel_softmax(next_logits, next_uniform).view(n, n, b, -1).permute(1, 2, 0, 3).contiguous()
+        next_logits = self.target_actors(batch.next_obs.flatten(0, 1).transpose(0, 1), feature_major=True)
+        next_actions = gumbel_softmax(next_logits, next_uniform, dim=1)  # (N, A, K * b)
+        next_actions = next_actions.view(n, -1, n, b).permute(2, 3, 0, 1).contiguous()  # (K, b, N, A)
         target_critics = self.critics_at(self.target_critics, batch.next_obs)
         if self.critic_maal:
             next_actions = maal.perturb(target_critics.action_gradient, next_actions, self.critic_rates,
@@ -259,18 +259,19 @@ class Learner:
         grads = self.critics.gradients(inputs, hidden, (2.0 / b) * error[..., None])
         if self.critic_mask is not None:
             grads[0] = grads[0] * self.critic_mask
-        return grads, error
+        return clip_per_member(grads, hp.grad_clip), error
 
     def actor_gradients(self, batch: Batch, own_uniform: Tensor) -> tuple[list[Tensor], Tensor]:
-        """The actors' gradients and losses (K,) under the current critics; own_uniform: the Gumbel noise of
-        the actors' fresh actions, (K, b, A)."""
+        """The actors' clipped gradients and losses (K,) under the current critics; own_uniform: the Gumbel noise of
+        the actors' fresh actions, (K, A, b). Logits, actions and their gradients are feature-major, (K, A, b)."""
         hp, b = self.hp, self.hp.batch_size
         # Eq. 13: the actor's fresh action against the buffer's other actions, perturbed at that point
         own_obs = batch.obs.diagonal(dim1=0, dim2=2).permute(2, 0, 1)  # (K, b, max_obs)
-        logits, hidden = self.actors.from_first_layer(linear(own_obs, self.actors.weights[0], self.actors.biases[0]))
-        own = gumbel_softmax(logits, own_uniform)
+        logits, hidden = self.actors.from_first_layer(linear(own_obs, self.actors.weights[0], self.actors.biases[0]),
+                                                      feature_major=True)
+        own = gumbel_softmax(logits, own_uniform, dim=1)
         actions = batch.actions.contiguous()
-        actions.diagonal(dim1=0, dim2=2).copy_(own.permute(1, 2, 0))  # learner k's own action in row k
+        actions.diagonal(dim1=0, dim2=2).copy_(own.permute(2, 1, 0))  # learner k's own action in row k
         critics = self.critics_at(self.critics, batch.obs)
         if self.actor_maal:
             actions = maal.perturb(critics.action_gradient, actions, self.actor_rates, hp.maal_steps)
@@ -278,16 +279,14 @@ class Learner:
         # loss_k = -mean_b Q_k + actor_reg * mean(logits_k^2); the perturbation carries no gradient, so dloss/dQ
         # reaches only the own action, then the softmax of the Gumbel-perturbed logits
         own_grad = critics.own_action_gradient(critic_hidden, torch.full_like(q, -1.0 / b))
-        logit_grad = own * (own_grad - (own_grad * own).sum(-1, keepdim=True))
+        logit_grad = own * (own_grad - (own_grad * own).sum(1, keepdim=True))
         logit_grad += (2.0 * hp.actor_reg / logits[0].numel()) * logits
         loss = -q.mean(1) + hp.actor_reg * logits.square().mean((1, 2))
-        return self.actors.gradients(own_obs, hidden, logit_grad), loss
-
-    def clip(self, grads: list[Tensor]) -> list[Tensor]:
-        return clip_per_member(grads, self.hp.grad_clip)
+        grads = self.actors.gradients(own_obs, hidden, logit_grad, feature_major=True)
+        return clip_per_member(grads, hp.grad_clip), loss
 
     def _step(self, optimizer: torch.optim.Optimizer, grads: list[Tensor]) -> None:
-        for param, grad in zip(optimizer.param_groups[0]["params"], self.clip(grads), strict=True):
+        for param, grad in zip(optimizer.param_groups[0]["params"], grads, strict=True):
             param.grad = grad
         optimizer.step()
 

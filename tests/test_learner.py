@@ -178,7 +178,7 @@ def test_bad_hyperparameters(field: str) -> None:
 
 
 def test_ensemble_gradients_equal_autograd() -> None:
-    for out in (1, 5, 32):  # the single-output, narrow and wide layouts of agents.ensemble
+    for out in (1, 5, 32):  # the single-output, narrow and wide layouts of agents.ensemble, and feature-major
         ensemble = EnsembleMLP(3, 10, (8, 6), out, generator=torch.Generator().manual_seed(0), dtype=torch.float64)
         x = torch.randn(3, 7, 10, dtype=torch.float64)
         upstream = torch.randn(3, 7, out, dtype=torch.float64)
@@ -186,14 +186,19 @@ def test_ensemble_gradients_equal_autograd() -> None:
         with torch.no_grad():
             output, hidden = ensemble.from_first_layer(linear(x, ensemble.weights[0], ensemble.biases[0]))
             actual = ensemble.gradients(x, hidden, upstream)
+            output_t, hidden_t = ensemble.from_first_layer(linear(x, ensemble.weights[0], ensemble.biases[0]),
+                                                           feature_major=True)
+            actual_t = ensemble.gradients(x, hidden_t, upstream.transpose(1, 2), feature_major=True)
         torch.testing.assert_close(output, ensemble(x))
-        for a, e in zip(actual, expected, strict=True):
+        torch.testing.assert_close(output_t, output.transpose(1, 2))
+        for a, t, e in zip(actual, actual_t, expected, strict=True):
             torch.testing.assert_close(a, e, rtol=1e-12, atol=1e-12)
+            torch.testing.assert_close(t, e, rtol=1e-12, atol=1e-12)
 
 
 def autograd_round(learner: Learner, replay: ReplayBuffer, generator: torch.Generator) -> None:
     """One update round written plainly with autograd, drawing the same random numbers in the same order as
-    Learner.update: the oracle for its explicit gradients."""
+    Learner.update (which keeps them feature-major): the oracle for its explicit gradients."""
     hp, n, b = learner.hp, learner.spec.num_agents, learner.hp.batch_size
 
     def forward(network: EnsembleMLP, x: torch.Tensor) -> torch.Tensor:
@@ -223,17 +228,20 @@ def autograd_round(learner: Learner, replay: ReplayBuffer, generator: torch.Gene
             param.grad = grad
         optimizer.step()
 
+    act = learner.spec.act_dim
     batch = replay.split(replay.sample((n, b), generator))
+    next_uniform = torch.rand((n, act, n * b), generator=generator, dtype=learner.dtype).transpose(1, 2)
+    own_uniform = torch.rand((n, act, b), generator=generator, dtype=learner.dtype).transpose(1, 2)
     rewards = batch.rewards.diagonal(dim1=0, dim2=2).T
     next_logits = forward(learner.target_actors, batch.next_obs.flatten(0, 1).transpose(0, 1))
-    next_actions = gumbel_softmax(next_logits, generator).view(n, n, b, -1).permute(1, 2, 0, 3).detach()
+    next_actions = gumbel_softmax(next_logits, next_uniform).view(n, n, b, -1).permute(1, 2, 0, 3).detach()
     if learner.critic_maal:
         next_actions = perturb(learner.target_critics, batch.next_obs, next_actions, learner.critic_rates)
     target = (rewards + hp.gamma * q(learner.target_critics, batch.next_obs, next_actions)).detach()
     step(learner.critic_optimizer, learner.critics,
          (q(learner.critics, batch.obs, batch.actions) - target).square().mean(1).sum())
     logits = forward(learner.actors, batch.obs.diagonal(dim1=0, dim2=2).permute(2, 0, 1))
-    own = gumbel_softmax(logits, generator)
+    own = gumbel_softmax(logits, own_uniform)
     eye = torch.eye(n, dtype=torch.bool)[:, None, :, None]
     actions = torch.where(eye, own[:, :, None], batch.actions)
     if learner.actor_maal:
