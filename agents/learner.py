@@ -187,7 +187,7 @@ class Learner:
         self.critic_maal, self.actor_maal = bool(self.critic_rates.any()), bool(self.actor_rates.any())
         if compile:
             # Inductor fuses the elementwise work between the products and removes most per-op overhead: about
-            # 15% off a round on CPU (20% for M3DDPG) after a one-off compilation of 10-20 s (cached on disk).
+            # 20% off a round on CPU (25% for M3DDPG) after a one-off compilation of 10-30 s (cached on disk).
             # The random numbers are drawn outside, so a compiled run is as repeatable as an eager one, though
             # not bit-identical to it (fused kernels round differently).
             self.critic_gradients = torch.compile(self.critic_gradients, fullgraph=True, dynamic=False)

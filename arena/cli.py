@@ -185,7 +185,7 @@ def train(
     log_every: Annotated[int, typer.Option(help="Episodes per learning-curve row.")] = 1000,
     save_every: Annotated[int, typer.Option(help="Episodes between intermediate checkpoints.")] = 10_000,
     compile: Annotated[bool, typer.Option("--compile", help="torch.compile the update round and the env step: "
-                                          "about 15-20% faster on CPU after 10-30 s of compilation; needs a C++ "
+                                          "about 20% faster on CPU after 10-30 s of compilation; needs a C++ "
                                           "compiler on CPU. Results are as repeatable, but not bit-identical to an "
                                           "eager run.")] = False,
 ) -> None:
