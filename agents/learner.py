@@ -92,6 +92,11 @@ def clip_per_member(grads: list[Tensor], max_norm: float) -> list[Tensor]:
     return clipped
 
 
+def first_layer_weight(critics: EnsembleMLP, mask: Tensor | None) -> Tensor:
+    """The critics' first-layer weight as they use it: DDPG's local critics see only their own columns."""
+    return critics.weights[0] if mask is None else critics.weights[0] * mask
+
+
 class CriticsAt:
     """Every learner's critic at fixed observations obs (K, b, N, max_obs), for any number of action sets.
 
@@ -102,7 +107,7 @@ class CriticsAt:
 
     def __init__(self, critics: EnsembleMLP, obs: Tensor, mask: Tensor | None) -> None:
         self.critics = critics
-        weight = critics.weights[0] if mask is None else critics.weights[0] * mask
+        weight = first_layer_weight(critics, mask)
         split = obs.shape[-2] * obs.shape[-1]
         self.action_weight = weight[:, split:]  # (K, N * A, hidden)
         self.observed = linear(obs.flatten(2), weight[:, :split], critics.biases[0])
@@ -236,7 +241,7 @@ class Learner:
 
     def critic_gradients(self, batch: Batch, inputs: Tensor, next_uniform: Tensor) -> tuple[list[Tensor], Tensor]:
         """The critics' clipped gradients on the mean squared TD error, and the TD errors (K, b). inputs: the batch's
-        observations and actions side by side; next_uniform: the target actions' Gumbel noise, (N, K * b, A)."""
+        observations and actions side by side; next_uniform: the target actions' Gumbel noise, (N, A, K * b)."""
         hp, n, b = self.hp, self.spec.num_agents, self.hp.batch_size
         rewards = batch.rewards.diagonal(dim1=0, dim2=2).T  # learner k's own reward on its batch, (K, b)
         # Eq. 14: the target under perturbed target actions a'*_j = mu'_j(o'_j) + eps'_j, from the target critic.
@@ -251,9 +256,7 @@ class Learner:
         # `done` is always 0: the value bootstraps through the 25-step limit
         target = rewards + hp.gamma * target_critics.forward(next_actions)[0]
 
-        first_weight = self.critics.weights[0]
-        if self.critic_mask is not None:
-            first_weight = first_weight * self.critic_mask
+        first_weight = first_layer_weight(self.critics, self.critic_mask)
         q, hidden = self.critics.from_first_layer(linear(inputs, first_weight, self.critics.biases[0]))
         error = q[..., 0] - target
         grads = self.critics.gradients(inputs, hidden, (2.0 / b) * error[..., None])
