@@ -10,7 +10,8 @@ released TF code steps agents one after another). With every MAAL rate zero, M3D
 from __future__ import annotations
 
 import copy
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
+from typing import Any
 
 import torch
 from torch import Tensor
@@ -19,31 +20,55 @@ from torch.nn import functional
 from agents import maal
 from agents.ensemble import EnsembleMLP, linear
 from agents.replay import Batch, ReplayBuffer
+from agents.sampling import gumbel_softmax, softmax
 from arena.scenarios import ScenarioSpec
 
 ALGORITHMS = ("maddpg", "m3ddpg", "ddpg")
 MAAL_VARIANTS = ("paper", "reference-code")
 
 
+TARGET_INITS = ("independent", "copy")
+
+
+def hyperparameter(default: object, help: str) -> Any:
+    """A Hyperparameters field: its default and its `--help` text, written once (the CLI options are built
+    from these)."""
+    return field(default=default, metadata={"help": help})
+
+
 @dataclass(frozen=True)
 class Hyperparameters:
-    """The paper's training configuration (the released code's defaults); every field is an `arena train` flag."""
+    """The training configuration. Defaults are the paper's (Lowe et al. 2017, whose settings the M3DDPG paper
+    adopts), which are the released code's defaults (openai/maddpg and dadadidodi/m3ddpg `train.py`), except
+    where a help text says otherwise. Every field is an `arena train` flag."""
 
-    lr_actor: float = 1e-2
-    lr_critic: float = 1e-2
-    gamma: float = 0.95
-    batch_size: int = 1024
-    buffer_size: int = 1_000_000
-    learning_starts: int = 1024 * 25  # transitions before the first update round
-    update_every: int = 100  # transitions per update round
-    tau: float = 0.01
-    grad_clip: float = 0.5
-    actor_reg: float = 1e-3  # weight of mean(logits^2) in the actor loss
-    hidden: tuple[int, ...] = (64, 64)
-    alpha: float = 0.01  # MAAL rate for opponents
-    alpha_team: float = 1e-5  # MAAL rate for teammates
-    maal_variant: str = "paper"
-    maal_steps: int = 1
+    lr_actor: float = hyperparameter(1e-2, "Adam learning rate of the actors (released code: --lr 1e-2).")
+    lr_critic: float = hyperparameter(1e-2, "Adam learning rate of the critics (released code: --lr 1e-2).")
+    gamma: float = hyperparameter(0.95, "Discount factor.")
+    batch_size: int = hyperparameter(1024, "Minibatch size per learner and update round.")
+    buffer_size: int = hyperparameter(1_000_000, "Replay capacity in transitions.")
+    learning_starts: int = hyperparameter(1024 * 25, "Transitions stored before the first update round (the "
+                                                     "released code: batch size x 25).")
+    update_every: int = hyperparameter(100, "Transitions per update round.")
+    tau: float = hyperparameter(0.01, "Polyak rate of the target networks.")
+    grad_clip: float = hyperparameter(0.5, "Gradient-norm clip per agent and variable.")
+    actor_reg: float = hyperparameter(1e-3, "Weight of mean(logits^2) in the actor loss.")
+    hidden: tuple[int, ...] = hyperparameter((64, 64), "Hidden layer sizes (ReLU), comma-separated.")
+    target_init: str = hyperparameter("independent", "Target networks: 'independent' (their own random "
+                                                      "initialisation, moved only by Polyak averaging, as in "
+                                                      "both released code bases) or 'copy' (start as copies).")
+    alpha: float = hyperparameter(0.01, "MAAL rate for opponents. The paper picks it from the grid 0.1, 0.01, "
+                                        "0.001 per scenario and states no default; 0.01 is the grid's middle. "
+                                        "The released code's default (--adv-eps) is 0.001.")
+    alpha_team: float = hyperparameter(1e-5, "MAAL rate for teammates (the released code's --adv-eps-s). In "
+                                             "the released code it has no effect: it only enters the actor's "
+                                             "perturbed Q, which its actor loss ignores.")
+    maal_variant: str = hyperparameter("paper", "'paper' (Eqs. 13-14) or 'reference-code' (the released code: "
+                                                "the actor ignores its perturbed Q; the critic target perturbs "
+                                                "every other agent with alpha). The released code exactly: "
+                                                "--maal-variant reference-code --alpha 0.001.")
+    maal_steps: int = hyperparameter(1, "Normalised gradient steps of alpha/K in MAAL's inner minimisation; 1 "
+                                        "is the paper.")
 
     def __post_init__(self) -> None:
         positive = ("lr_actor", "lr_critic", "batch_size", "buffer_size", "update_every", "maal_steps")
@@ -57,29 +82,13 @@ class Hyperparameters:
             raise ValueError("gamma must be in [0, 1] and tau in (0, 1]")
         if self.maal_variant not in MAAL_VARIANTS:
             raise ValueError(f"unknown MAAL variant {self.maal_variant!r}; choose from {', '.join(MAAL_VARIANTS)}")
+        if self.target_init not in TARGET_INITS:
+            raise ValueError(f"unknown target init {self.target_init!r}; choose from {', '.join(TARGET_INITS)}")
         if not self.hidden or min(self.hidden) < 1:
             raise ValueError(f"hidden layer sizes must be positive, got {self.hidden}")
 
     def as_dict(self) -> dict[str, object]:
         return {**asdict(self), "hidden": list(self.hidden)}
-
-
-def softmax(logits: Tensor, dim: int = -1) -> Tensor:
-    """softmax over the (short) action dimension, written out: torch.softmax over a last dimension of 5 is about
-    3x slower on CPU than these three elementwise passes."""
-    e = (logits - logits.amax(dim, keepdim=True)).exp()
-    return e / e.sum(dim, keepdim=True)
-
-
-def gumbel_softmax(logits: Tensor, noise: torch.Generator | Tensor | None, dim: int = -1) -> Tensor:
-    """softmax(logits - log(-log U)), U ~ Uniform(0, 1), temperature 1, no straight-through step: the released
-    code's action sample, used for acting, for target actions and (reparameterised) in the actor loss. U is drawn
-    from the generator `noise`, or is `noise` itself when that is a tensor of logits' shape."""
-    # torch.rand is in [0, 1): u = 0 only sends that entry to probability 0, and u = 1, the one value that
-    # would give NaN, never occurs
-    u = noise if isinstance(noise, Tensor) else torch.rand(logits.shape, generator=noise, dtype=logits.dtype,
-                                                           device=logits.device)
-    return softmax(logits - torch.log(-torch.log(u)), dim)
 
 
 def clip_per_member(grads: list[Tensor], max_norm: float) -> list[Tensor]:
@@ -169,8 +178,15 @@ class Learner:
         kw = {"generator": generator, "dtype": dtype, "device": self.device}
         self.actors = EnsembleMLP(n, self.max_obs, hp.hidden, act, fan_in=obs_dims, **kw)
         self.critics = EnsembleMLP(n, critic_in, hp.hidden, 1, fan_in=critic_fan_in, **kw)
-        self.target_actors = copy.deepcopy(self.actors).requires_grad_(False)
-        self.target_critics = copy.deepcopy(self.critics).requires_grad_(False)
+        if hp.target_init == "independent":
+            # both released code bases build the targets as networks of their own, randomly initialised like the
+            # online ones and only ever moved by Polyak averaging (there is no initial copy)
+            self.target_actors = EnsembleMLP(n, self.max_obs, hp.hidden, act, fan_in=obs_dims, **kw)
+            self.target_critics = EnsembleMLP(n, critic_in, hp.hidden, 1, fan_in=critic_fan_in, **kw)
+        else:
+            self.target_actors, self.target_critics = copy.deepcopy(self.actors), copy.deepcopy(self.critics)
+        self.target_actors.requires_grad_(False)
+        self.target_critics.requires_grad_(False)
         fused = {"fused": True} if self.device.type in ("cpu", "cuda") else {}
         self.actor_optimizer = torch.optim.Adam(self.actors.parameters(), lr=hp.lr_actor, **fused)
         self.critic_optimizer = torch.optim.Adam(self.critics.parameters(), lr=hp.lr_critic, **fused)
@@ -182,7 +198,7 @@ class Learner:
         minimax = torch.tensor([algo == "m3ddpg" for algo in self.algorithms])[:, None]
         if hp.maal_variant == "paper":
             self.critic_rates = torch.where(minimax, rates, 0.0)
-            self.actor_rates = self.critic_rates
+            self.actor_rates = self.critic_rates.clone()
         else:  # the released code: every other agent gets alpha in the critic target; the actor ignores MAAL
             others = ~torch.eye(n, dtype=torch.bool)
             self.critic_rates = torch.where(minimax & others, hp.alpha, 0.0).to(dtype)

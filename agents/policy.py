@@ -9,7 +9,7 @@ from torch import Tensor
 
 from agents.checkpoint import Checkpoint, load_checkpoint
 from agents.ensemble import EnsembleMLP
-from agents.learner import gumbel_softmax, softmax
+from agents.sampling import gumbel_softmax, softmax
 
 SIDES = ("normal", "adversary", "all")
 

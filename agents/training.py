@@ -86,10 +86,13 @@ class Progress:
     team_rewards: dict[str, float]  # mean episode reward of the normal and adversary teams, recent episodes
 
 
-def update_rounds_due(before: int, after: int, stored: int, hp: Hyperparameters) -> int:
-    """Update rounds owed as the transition count goes from `before` to `after`: one per `update_every`
-    transitions, once `learning_starts` transitions are stored (Algorithm 1's schedule, in transitions)."""
-    return after // hp.update_every - before // hp.update_every if stored >= hp.learning_starts else 0
+def update_rounds_due(before: int, after: int, hp: Hyperparameters) -> int:
+    """Update rounds owed as the transition count goes from `before` to `after`: one at every multiple of
+    `update_every` that is at least `learning_starts`. This is the released code's schedule (a round at every
+    environment step t with t % 100 == 0 once 1024 * 25 transitions are stored) whatever the number of worlds
+    adding transitions at once: a batched step that crosses `learning_starts` owes only the multiples above it."""
+    first = max(before, hp.learning_starts - 1)  # multiples m with first < m <= after, i.e. m >= learning_starts
+    return max(0, after // hp.update_every - first // hp.update_every)
 
 
 class Run:
@@ -139,7 +142,7 @@ class Run:
             rewards = torch.stack([step.rewards[agent] for agent in self.spec.agents], 1)
             self.replay.add(Batch(obs, actions, rewards, next_obs))
             before, self.transitions = self.transitions, self.transitions + batch
-            for _ in range(update_rounds_due(before, self.transitions, len(self.replay), hp)):
+            for _ in range(update_rounds_due(before, self.transitions, hp)):
                 self.learner.update(self.replay, self.update_generator)
                 self.update_rounds += 1
             returns += rewards

@@ -2,7 +2,8 @@
 
 ``mpe2`` is the maintained MPE (Farama's mpe2 1.1.x, PettingZoo wrappers included); ``mpe-2018`` is OpenAI's
 2018 multi-agent particle environment that the M3DDPG paper ran on. They differ in exactly these places
-(see ``shared/reference/ORIGINALS.md``):
+(openai/multiagent-particle-envs ``multiagent/core.py``, ``environment.py`` and ``scenarios/simple_adversary.py``
+against mpe2 1.1's ``_mpe_utils/core.py``, ``simple_env.py`` and ``simple_adversary.py``):
 
 1. integration order: mpe2 moves positions with the *old* velocity, then updates the velocity; the 2018 world
    updates the velocity first and moves with the new one (semi-implicit Euler);

@@ -8,8 +8,9 @@ import torch
 from torch.nn import functional
 
 from agents.ensemble import EnsembleMLP, linear
-from agents.learner import Hyperparameters, Learner, clip_per_member, gumbel_softmax
+from agents.learner import Hyperparameters, Learner, clip_per_member
 from agents.replay import Batch, ReplayBuffer
+from agents.sampling import gumbel_softmax
 from arena.scenarios import get
 
 

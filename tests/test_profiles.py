@@ -1,6 +1,6 @@
 """The mpe-2018 profile against mpe2 patched into the 2018 MPE, and each of its differences shown to matter.
 
-The patches below are the 2018 world as ORIGINALS.md describes it: velocity updated before position, the
+The patches below are the 2018 world as openai/multiagent-particle-envs has it: velocity updated before position, the
 movement sign flipped, the physical-deception adversary rewarded with minus the squared distance, and actions
 passed through without mpe2's clipping wrapper.
 """

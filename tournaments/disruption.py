@@ -140,7 +140,7 @@ class Disruptor:
             next_own = learner.pad_observations(step.obs)
             self.replay.add(Batch(own, own_actions, reward[:, None].expand(-1, len(adversaries)), next_own))
             before, self.transitions = self.transitions, self.transitions + episodes
-            for _ in range(update_rounds_due(before, self.transitions, len(self.replay), hp)):
+            for _ in range(update_rounds_due(before, self.transitions, hp)):
                 learner.update(self.replay, self.update_generator)
                 self.update_rounds += 1
             obs, own = step.obs, next_own

@@ -25,7 +25,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from agents.learner import softmax
+from agents.sampling import softmax
 from arena.configs import SET_SIZE, load
 from arena.envs import MAX_CYCLES, make
 from arena.scenarios import get

@@ -17,7 +17,7 @@ import numpy as np
 import torch
 from pettingzoo.utils.env_logger import EnvLogger
 
-from agents.learner import softmax
+from agents.sampling import softmax
 from arena.configs import SET_SIZE, load
 from arena.envs import MAX_CYCLES
 from arena.scenarios import get
