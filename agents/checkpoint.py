@@ -11,8 +11,6 @@ from __future__ import annotations
 import hashlib
 import itertools
 import json
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -23,6 +21,7 @@ from safetensors.torch import load_file, save
 from torch import Tensor
 
 from agents.learner import ALGORITHMS
+from arena.files import atomic_write_bytes, write_json
 from arena.profiles import PROFILES
 from arena.scenarios import SCENARIOS, ScenarioSpec
 
@@ -44,19 +43,6 @@ def sha256_file(path: Path) -> str:
     return digest.hexdigest()
 
 
-def atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Write to a temporary file beside `path`, then rename: readers never see a half-written file."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            handle.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def save_tensors(path: Path, tensors: dict[str, Tensor], metadata: dict[str, str] | None = None) -> None:
     atomic_write_bytes(path, save({k: v.detach().contiguous().cpu() for k, v in tensors.items()}, metadata))
 
@@ -67,7 +53,7 @@ def write_checkpoint(directory: Path, actors: dict[str, Tensor], meta: dict[str,
     save_tensors(directory / WEIGHTS, actors)
     meta = {**meta, "format": FORMAT, "format_version": FORMAT_VERSION,
             "weights_sha256": sha256_file(directory / WEIGHTS)}
-    atomic_write_bytes(directory / META, (json.dumps(meta, indent=2) + "\n").encode())
+    write_json(meta, directory / META)
 
 
 @dataclass(frozen=True)

@@ -12,7 +12,6 @@ continues bit for bit.
 from __future__ import annotations
 
 import csv
-import io
 import json
 import platform
 import time
@@ -25,10 +24,11 @@ from safetensors.torch import load_file
 from torch import Tensor
 
 import arena
-from agents.checkpoint import CheckpointError, atomic_write_bytes, save_tensors, write_checkpoint
+from agents.checkpoint import CheckpointError, save_tensors, write_checkpoint
 from agents.learner import ALGORITHMS, Hyperparameters, Learner
 from agents.replay import Batch, ReplayBuffer
 from arena.envs import MAX_CYCLES, BatchedEnv, make
+from arena.files import write_json, write_rows
 from arena.profiles import get_profile
 from arena.scenarios import get
 
@@ -206,7 +206,7 @@ class Run:
         state = {"config": self.config.as_dict(), "episodes": self.episodes, "transitions": self.transitions,
                  "update_rounds": self.update_rounds, "wall_time_s": self.wall_time, "cursor": self.replay.cursor,
                  "envs": sorted(self.envs)}
-        atomic_write_bytes(out / STATE_META, (json.dumps(state, indent=2) + "\n").encode())
+        write_json(state, out / STATE_META)
 
     def restore(self, out: Path) -> None:
         try:
@@ -255,13 +255,8 @@ def untrained_checkpoint(directory: str | Path, scenario: str, normal_algo: str 
 
 
 def write_curve(out: Path, rows: list[dict[str, float]]) -> None:
-    if not rows:
-        return
-    text = io.StringIO()
-    writer = csv.DictWriter(text, fieldnames=list(rows[0]), lineterminator="\n")
-    writer.writeheader()
-    writer.writerows(rows)
-    atomic_write_bytes(out / CURVE, text.getvalue().encode())
+    if rows:
+        write_rows(rows, out / CURVE)
 
 
 def train(config: TrainConfig, out: str | Path, resume: bool = False,

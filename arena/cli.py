@@ -367,10 +367,11 @@ def crossplay(
     """
     import time
 
+    from arena.files import write_csv, write_json
     from arena.profiles import get_profile
     from tournaments.crossplay import algorithm_table, crossplay, matrix_table, plan
     from tournaments.evaluation import EvaluationSettings
-    from tournaments.outputs import provenance, write_csv, write_json
+    from tournaments.provenance import provenance
 
     names = scenario_names(envs)
     try:
@@ -498,9 +499,10 @@ def disrupt(
     from dataclasses import replace
 
     from agents.learner import Hyperparameters
+    from arena.files import write_csv, write_json
     from arena.profiles import get_profile
     from tournaments.disruption import DisruptSettings, curves_table, disruptor_jobs, final_tables, write_disruptor
-    from tournaments.outputs import provenance, write_csv, write_json
+    from tournaments.provenance import provenance
     from tournaments.scheduling import ProgressFile, run_jobs
 
     seed_list = parse_ints(seeds, "--seeds")

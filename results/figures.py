@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import io
 import math
-import os
 import re
 import textwrap
 from collections.abc import Sequence
@@ -31,6 +30,7 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 from matplotlib.ticker import FuncFormatter
 
+from arena.files import atomic_write_bytes
 from results.labels import algorithm_label, algorithm_order, scenario_label, scenario_order, style
 
 COLUMN_WIDTH = 3.3  # inches: one column of a two-column paper
@@ -152,16 +152,6 @@ def _algorithm_handles(algorithms: Sequence[str]) -> list[Line2D]:
     return handles
 
 
-def _write_atomically(path: Path, data: bytes) -> None:
-    # a reader, or a report step killed half-way, never sees a half-written file (as the tournaments' tables)
-    temporary = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        temporary.write_bytes(data)
-        os.replace(temporary, path)
-    finally:
-        temporary.unlink(missing_ok=True)
-
-
 def save(figure: Figure, stem: str | Path) -> list[Path]:
     """Write `figure` to `<stem>.png` and `<stem>.pdf` (folders made as needed), release it, return the paths."""
     stem = Path(stem)
@@ -173,7 +163,7 @@ def save(figure: Figure, stem: str | Path) -> list[Path]:
             for path, metadata in zip(paths, [{}, {"CreationDate": None}], strict=True):
                 buffer = io.BytesIO()
                 figure.savefig(buffer, format=path.suffix[1:], dpi=DPI, metadata=metadata)
-                _write_atomically(path, buffer.getvalue())
+                atomic_write_bytes(path, buffer.getvalue())
     finally:
         figure.clear()  # no pyplot manager holds it; clearing frees the artists at once
     return paths

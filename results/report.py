@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from agents.checkpoint import atomic_write_bytes
+from arena.files import write_text
 from results import figures, tables
 from results.labels import algorithm_label, scenario_label, scenario_order
 from results.loading import ReportError, Results, load_results, read_json
@@ -170,5 +170,5 @@ def write_report(paths: list[Path], out: Path) -> list[Path]:
              "configurations, and frozen normal teams against adversaries trained to disrupt them. Higher normal "
              "returns are better for the normal team. 'Minimax' is M3DDPG, 'MA' is MADDPG.\n")
     text = "\n".join([intro, *report.sections, "## How the numbers are made\n", RULES, provenance_section(results)])
-    atomic_write_bytes(out / "REPORT.md", text.encode())
+    write_text(out / "REPORT.md", text)
     return [*report.files, out / "REPORT.md"]

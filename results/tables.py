@@ -11,11 +11,10 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from agents.checkpoint import atomic_write_bytes
+from arena.files import write_csv, write_text
 from results.labels import algorithm_label, algorithm_order, scenario_label, scenario_order
 from results.statistics import Estimate, crossed_mean, improvement_indicator
 from results.statistics import normalised_scores as normalised
-from tournaments.outputs import write_csv
 
 
 def _ordered(frame: pd.DataFrame, algorithm_columns: list[str]) -> pd.DataFrame:
@@ -155,8 +154,8 @@ def write_table(shown: pd.DataFrame, numbers: pd.DataFrame, stem: Path, caption:
     """`numbers` as `<stem>.csv`, and `shown` as `<stem>.md` and `<stem>.tex` (a booktabs table)."""
     paths = [stem.with_suffix(".csv"), stem.with_suffix(".md"), stem.with_suffix(".tex")]
     write_csv(numbers, paths[0])
-    atomic_write_bytes(paths[1], (shown.to_markdown(index=False) + "\n").encode())
+    write_text(paths[1], shown.to_markdown(index=False) + "\n")
     latex = (shown.style.hide(axis="index").format(escape="latex").format_index(escape="latex", axis=1)
              .to_latex(caption=caption, hrules=True, position="t", position_float="centering"))
-    atomic_write_bytes(paths[2], latex.encode())
+    write_text(paths[2], latex)
     return paths

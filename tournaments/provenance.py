@@ -1,34 +1,21 @@
-"""A tournament's result files, written atomically (temporary file, then rename): a reader, or a run that was
-killed half-way, never sees a half-written table."""
+"""What a reader of a tournament's results needs to know how they were made: the `run.json` beside them."""
 
 from __future__ import annotations
 
-import json
 import platform
 import sys
 import time
-from pathlib import Path
 from typing import Any
 
-import pandas as pd
 import torch
 
 import arena
-from agents.checkpoint import atomic_write_bytes
 from arena.configs import load
 from tournaments.caching import code_version
 
 
-def write_csv(frame: pd.DataFrame, path: Path) -> None:
-    atomic_write_bytes(path, frame.to_csv(index=False, lineterminator="\n").encode())
-
-
-def write_json(data: dict[str, Any], path: Path) -> None:
-    atomic_write_bytes(path, (json.dumps(data, indent=2, default=str) + "\n").encode())
-
-
 def provenance(scenarios: list[str], **fields: Any) -> dict[str, Any]:
-    """What a reader of the results needs to know how they were made (run.json)."""
+    """The command, code and library versions, machine and configuration-set hashes, then `fields`."""
     return {
         "command": sys.argv,
         "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z"),

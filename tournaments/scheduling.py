@@ -20,7 +20,7 @@ from typing import Any
 
 from joblib import Parallel, delayed, parallel_config
 
-from agents.checkpoint import atomic_write_bytes
+from arena.files import atomic_write_bytes
 
 BACKENDS = ("loky", "dask")
 

@@ -1,0 +1,79 @@
+"""Every file the arena writes goes through here: atomically (a temporary file beside the target, then a rename),
+so a reader, or a run killed half-way, never sees a half-written checkpoint, table or figure.
+
+It is the bottom layer's module so that agents, tournaments and results share one implementation; it imports
+nothing heavy (a CSV table is anything with pandas' `to_csv`).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+import tempfile
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    import pandas as pd
+
+
+class OutputError(ValueError):
+    """An output folder that cannot be used: it is a file, or it cannot be written."""
+
+
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    """Write to a temporary file beside `path`, then rename: readers never see a half-written file."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
+    try:
+        with os.fdopen(fd, "wb") as handle:
+            handle.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def write_text(path: Path, text: str) -> None:
+    atomic_write_bytes(path, text.encode())
+
+
+def write_json(data: Any, path: Path) -> None:
+    """Indented JSON with a final newline; values JSON does not know (paths) are written as strings."""
+    write_text(path, json.dumps(data, indent=2, default=str) + "\n")
+
+
+def write_csv(frame: pd.DataFrame, path: Path) -> None:
+    """A data frame without its index, lines ending in \\n on every platform."""
+    write_text(path, frame.to_csv(index=False, lineterminator="\n"))
+
+
+def write_rows(rows: Sequence[Mapping[str, object]], path: Path) -> None:
+    """Rows of equal keys as CSV, the first row's keys as the header (no pandas needed)."""
+    text = io.StringIO()
+    writer = csv.DictWriter(text, fieldnames=list(rows[0]), lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(rows)
+    write_text(path, text.getvalue())
+
+
+def check_directory(path: Path) -> None:
+    """Refuse an output folder that is a file before any work starts; the folder itself is made at the end."""
+    if path.exists() and not path.is_dir():
+        raise OutputError(f"output folder {path} is a file, not a directory")
+
+
+def writable_directory(path: Path) -> Path:
+    """`path` made as a directory we can write to, or an OutputError that says why not."""
+    check_directory(path)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        probe = path / ".arena-write-test"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as error:
+        raise OutputError(f"cannot write to the output folder {path}: {error.strerror or error}") from None
+    return path
