@@ -11,6 +11,8 @@ from __future__ import annotations
 import hashlib
 import itertools
 import json
+import platform
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -20,6 +22,7 @@ from safetensors import SafetensorError
 from safetensors.torch import load_file, save
 from torch import Tensor
 
+import arena
 from agents.learner import ALGORITHMS
 from arena.files import atomic_write_bytes, write_json
 from arena.profiles import PROFILES
@@ -45,6 +48,29 @@ def sha256_file(path: Path) -> str:
 
 def save_tensors(path: Path, tensors: dict[str, Tensor], metadata: dict[str, str] | None = None) -> None:
     atomic_write_bytes(path, save({k: v.detach().contiguous().cpu() for k, v in tensors.items()}, metadata))
+
+
+def checkpoint_meta(spec: ScenarioSpec, profile: str, algorithms: Mapping[str, str], hidden: Sequence[int],
+                    hyperparameters: Mapping[str, Any], origin: Mapping[str, Any], episodes: int, seed: int,
+                    wall_time_s: float) -> dict[str, Any]:
+    """`meta.json` of a checkpoint of `spec` (what `load_checkpoint` reads, less the format and weight hash that
+    `write_checkpoint` adds): every agent's role, algorithm and sizes, the hyper-parameters, and `origin`, one
+    key saying how the weights were made ({"training": settings} or {"disruptor": victim and settings})."""
+    return {
+        "scenario": spec.name,
+        "profile": profile,
+        "agents": [{"name": agent, "role": spec.role(agent), "algorithm": algorithms[agent], "obs_dim": obs_dim,
+                    "act_dim": spec.act_dim} for agent, obs_dim in zip(spec.agents, spec.obs_dims, strict=True)],
+        "hidden": list(hidden),
+        "hyperparameters": dict(hyperparameters),
+        **origin,
+        "episodes": episodes,
+        "seed": seed,
+        "arena_version": arena.__version__,
+        "torch_version": torch.__version__,
+        "machine": platform.platform(),
+        "wall_time_s": round(wall_time_s, 3),
+    }
 
 
 def write_checkpoint(directory: Path, actors: dict[str, Tensor], meta: dict[str, Any]) -> None:

@@ -6,16 +6,16 @@ the paper's in data and in number of updates whatever the number of worlds. A ru
 the checkpoint (`weights.safetensors`, `meta.json`), `curve.csv` (mean episode reward per agent every
 `log_every` episodes), intermediate checkpoints under `intermediate/`, and `training_state.safetensors` with
 `training_state.json` (critics, targets, optimisers, replay buffer, random generators), from which `resume`
-continues bit for bit.
+continues bit for bit. The collect-and-update loop and its seeding are `agents.rollout`'s, shared with the
+disruptive adversaries.
 """
 
 from __future__ import annotations
 
 import csv
 import json
-import platform
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -23,14 +23,16 @@ import torch
 from safetensors.torch import load_file
 from torch import Tensor
 
-import arena
-from agents.checkpoint import CheckpointError, save_tensors, write_checkpoint
-from agents.learner import ALGORITHMS, Hyperparameters, Learner
-from agents.replay import Batch, ReplayBuffer
-from arena.envs import MAX_CYCLES, BatchedEnv, make
+from agents.checkpoint import CheckpointError, checkpoint_meta, save_tensors, write_checkpoint
+from agents.learner import ALGORITHMS, Hyperparameters
+from agents.rollout import Rollout, update_rounds_due
+from arena.devices import check_compiler, check_device, device_setting
 from arena.files import write_json, write_rows
-from arena.profiles import get_profile
+from arena.profiles import get_profile, profile_setting
 from arena.scenarios import get
+from arena.settings import setting
+
+__all__ = ["Progress", "Run", "TrainConfig", "train", "train_seeds", "untrained_checkpoint", "update_rounds_due"]
 
 STATE = "training_state.safetensors"
 STATE_META = "training_state.json"
@@ -39,22 +41,29 @@ CURVE = "curve.csv"
 
 @dataclass(frozen=True)
 class TrainConfig:
+    """One training run besides its hyper-parameters; every field with a help text is an `arena train` flag."""
+
     scenario: str
-    normal_algo: str = "maddpg"
-    adversary_algo: str = "maddpg"
-    seed: int = 0
-    episodes: int = 60_000
-    num_envs: int = 100
-    profile: str = "mpe2"
-    device: str = "cpu"
-    log_every: int = 1000
-    save_every: int = 10_000
-    compile: bool = False  # torch.compile the update round and the env step
+    normal_algo: str = setting("maddpg", f"Algorithm of the normal team: {', '.join(ALGORITHMS)}.")
+    adversary_algo: str = setting("maddpg", f"Algorithm of the adversary: {', '.join(ALGORITHMS)}.")
+    seed: int = setting(0, "Random seed of a single run.")
+    episodes: int = setting(60_000, "Episodes to train, counted over all parallel worlds.")
+    num_envs: int = setting(100, "Parallel worlds; the data and update budget do not depend on it.")
+    profile: str = profile_setting()
+    device: str = device_setting()
+    log_every: int = setting(1000, "Episodes per learning-curve row.")
+    save_every: int = setting(10_000, "Episodes between intermediate checkpoints.")
+    compile: bool = setting(False, "torch.compile the update round and the env step (speed: see the README); "
+                                   "needs a C++ compiler on CPU. Results are as repeatable, but not bit-identical "
+                                   "to an eager run.")
     hp: Hyperparameters = field(default_factory=Hyperparameters)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "scenario", get(self.scenario).name)
         get_profile(self.profile)
+        check_device(self.device)
+        if self.compile:
+            check_compiler(self.device)
         for side in (self.normal_algo, self.adversary_algo):
             if side not in ALGORITHMS:
                 raise ValueError(f"unknown algorithm {side!r}; choose from {', '.join(ALGORITHMS)}")
@@ -86,69 +95,15 @@ class Progress:
     team_rewards: dict[str, float]  # mean episode reward of the normal and adversary teams, recent episodes
 
 
-def update_rounds_due(before: int, after: int, hp: Hyperparameters) -> int:
-    """Update rounds owed as the transition count goes from `before` to `after`: one at every multiple of
-    `update_every` that is at least `learning_starts`. This is the released code's schedule (a round at every
-    environment step t with t % 100 == 0 once 1024 * 25 transitions are stored) whatever the number of worlds
-    adding transitions at once: a batched step that crosses `learning_starts` owes only the multiples above it."""
-    first = max(before, hp.learning_starts - 1)  # multiples m with first < m <= after, i.e. m >= learning_starts
-    return max(0, after // hp.update_every - first // hp.update_every)
-
-
-class Run:
-    """One training run's live objects: env, learner, replay, generators and counters."""
+class Run(Rollout):
+    """One `arena train` run: a rollout of every agent of the scenario, its curve, and resumable state."""
 
     def __init__(self, config: TrainConfig) -> None:
+        super().__init__(get(config.scenario), config.algorithms(), config.hp, config.seed, config.num_envs,
+                         config.profile, config.device, config.compile)
         self.config = config
-        self.spec = get(config.scenario)
-        hp = config.hp
-        device = torch.device(config.device)
-        seeds = torch.Generator().manual_seed(config.seed)
-        # independent streams for initialisation, acting, updates and world draws, all from the one seed
-        streams = [int(s) for s in torch.randint(2**62, (4,), generator=seeds)]
-        init = torch.Generator().manual_seed(streams[0])  # weights are drawn on the CPU, then moved
-        self.act_generator = torch.Generator(device=device).manual_seed(streams[1])
-        self.update_generator = torch.Generator(device=device).manual_seed(streams[2])
-        self.env_seed = streams[3]
-        self.learner = Learner(self.spec, config.algorithms(), hp, init, device=device, compile=config.compile)
-        self.replay = ReplayBuffer(hp.buffer_size, self.spec.num_agents, self.learner.max_obs, self.spec.act_dim,
-                                   device=device)
-        self.envs: dict[int, BatchedEnv] = {}
-        self.episodes = self.transitions = self.update_rounds = 0
         self.wall_time = 0.0
         self.curve: list[dict[str, float]] = []
-
-    def env(self, num_envs: int) -> BatchedEnv:
-        if num_envs not in self.envs:
-            env = make(self.spec.name, num_envs, profile=self.config.profile, device=self.config.device,
-                       seed=self.env_seed + num_envs, compile=self.config.compile)
-            if self.envs:  # a smaller final batch continues the same stream of world draws
-                env.generator.set_state(next(iter(self.envs.values())).generator.get_state())
-            self.envs[num_envs] = env
-        return self.envs[num_envs]
-
-    def run_batch(self) -> Tensor:
-        """One episode in each of up to `num_envs` worlds, learning as transitions arrive; returns (B, N)."""
-        hp = self.config.hp
-        batch = min(self.config.num_envs, self.config.episodes - self.episodes)
-        env = self.env(batch)
-        obs = self.learner.pad_observations(env.reset())
-        returns = torch.zeros(batch, self.spec.num_agents, device=obs.device)
-        for _ in range(MAX_CYCLES):
-            with torch.no_grad():
-                actions = self.learner.act(obs, self.act_generator)
-            step = env.step(actions)
-            next_obs = self.learner.pad_observations(step.obs)
-            rewards = torch.stack([step.rewards[agent] for agent in self.spec.agents], 1)
-            self.replay.add(Batch(obs, actions, rewards, next_obs))
-            before, self.transitions = self.transitions, self.transitions + batch
-            for _ in range(update_rounds_due(before, self.transitions, hp)):
-                self.learner.update(self.replay, self.update_generator)
-                self.update_rounds += 1
-            returns += rewards
-            obs = next_obs
-        self.episodes += batch
-        return returns
 
     def team_means(self, returns: Tensor) -> dict[str, float]:
         means = returns.mean(0)
@@ -166,24 +121,11 @@ class Run:
     # ---- persistence -----------------------------------------------------------------------------------------
 
     def meta(self) -> dict[str, object]:
-        algorithms = self.config.algorithms()
-        return {
-            "scenario": self.spec.name,
-            "profile": self.config.profile,
-            "agents": [{"name": agent, "role": self.spec.role(agent), "algorithm": algorithms[agent],
-                        "obs_dim": dim, "act_dim": self.spec.act_dim}
-                       for agent, dim in zip(self.spec.agents, self.spec.obs_dims, strict=True)],
-            "hidden": list(self.config.hp.hidden),
-            "hyperparameters": self.config.hp.as_dict(),
-            "training": {**self.config.as_dict(), "episodes_trained": self.episodes,
-                         "transitions": self.transitions, "update_rounds": self.update_rounds},
-            "episodes": self.episodes,
-            "seed": self.config.seed,
-            "arena_version": arena.__version__,
-            "torch_version": torch.__version__,
-            "machine": platform.platform(),
-            "wall_time_s": round(self.wall_time, 3),
-        }
+        training = {**self.config.as_dict(), "episodes_trained": self.episodes, "transitions": self.transitions,
+                    "update_rounds": self.update_rounds}
+        return checkpoint_meta(self.spec, self.config.profile, self.config.algorithms(), self.config.hp.hidden,
+                               self.config.hp.as_dict(), {"training": training}, self.episodes, self.config.seed,
+                               self.wall_time)
 
     def training_tensors(self) -> dict[str, Tensor]:
         learner = self.learner
@@ -273,7 +215,7 @@ def train(config: TrainConfig, out: str | Path, resume: bool = False,
     recent: list[Tensor] = []
     steps_window = (time.perf_counter(), run.transitions)
     while run.episodes < config.episodes:
-        returns = run.run_batch()
+        returns = run.run_batch(min(config.num_envs, config.episodes - run.episodes))
         recent.append(returns)
         run.wall_time = time.perf_counter() - started
         if run.episodes % config.log_every < returns.shape[0] or run.episodes == config.episodes:
@@ -292,3 +234,25 @@ def train(config: TrainConfig, out: str | Path, resume: bool = False,
                               run.team_means(returns)))
     run.save(out)
     return out
+
+
+def _train_in_process(config: TrainConfig, out: Path, resume: bool, threads: int) -> Path:
+    """A joblib job: one seed, in its own process, with its share of the cores."""
+    torch.set_num_threads(threads)
+    return train(config, out, resume=resume)
+
+
+def train_seeds(config: TrainConfig, seeds: Sequence[int], out: str | Path, jobs: int = 1,
+                resume: bool = False) -> Iterator[Path]:
+    """`config` once per seed, into `out/seed-<s>`, `jobs` seeds at a time in processes of their own; yields each
+    run's directory as it finishes."""
+    import os
+
+    from joblib import Parallel, delayed
+
+    if jobs < 1:
+        raise ValueError(f"jobs must be at least 1, got {jobs}")
+    threads = max(1, (os.cpu_count() or 1) // jobs)
+    tasks = [delayed(_train_in_process)(replace(config, seed=seed), Path(out) / f"seed-{seed}", resume, threads)
+             for seed in seeds]
+    yield from Parallel(n_jobs=jobs, return_as="generator_unordered")(tasks)

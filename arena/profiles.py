@@ -18,6 +18,9 @@ against mpe2 1.1's ``_mpe_utils/core.py``, ``simple_env.py`` and ``simple_advers
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
+
+from arena.settings import setting
 
 
 @dataclass(frozen=True)
@@ -47,3 +50,8 @@ def get_profile(name: str | Profile) -> Profile:
         return PROFILES[name]
     except KeyError:
         raise ValueError(f"unknown profile {name!r}; valid profiles: {', '.join(PROFILES)}") from None
+
+
+def profile_setting() -> Any:
+    """The `profile` field of a settings dataclass."""
+    return setting("mpe2", f"World: {' or '.join(PROFILES)}.")

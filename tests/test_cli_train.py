@@ -51,8 +51,9 @@ def test_seeds_in_parallel_and_mixed_teams(tmp_path) -> None:
     (["--env", "simple_spread"], "unknown scenario 'simple_spread'"),
     (["--env", "keep-away", "--alpha", "abc"], "Invalid value for '--alpha'"),
     (["--env", "keep-away", "--out", "pyproject.toml"], "is a file"),
-    (["--env", "keep-away", "--out", "/proc/arena"], "cannot write to --out"),
-    (["--env", "keep-away", "--seeds", "0,x"], "--seeds must be comma-separated integers"),
+    (["--env", "keep-away", "--out", "/proc/arena"], "cannot write to the output folder"),
+    (["--env", "keep-away", "--seeds", "0,x"], "Invalid value for --seeds: must be comma-separated integers"),
+    (["--env", "keep-away", "--hidden", "64,x"], "Invalid value for --hidden"),
     (["--env", "keep-away", "--maal-variant", "tf"], "unknown MAAL variant"),
     (["--env", "keep-away", "--device", "cuda:7"], "CUDA"),
 ])

@@ -12,6 +12,7 @@ from agents.training import untrained_checkpoint
 from tournaments.crossplay import algorithm_table, crossplay, matrix_table, plan
 from tournaments.evaluation import EvaluationSettings, evaluate
 from tournaments.population import PopulationError, default_population, find_checkpoints, load_population, require_teams
+from tournaments.scheduling import Execution
 
 
 @pytest.fixture(scope="module")
@@ -24,6 +25,10 @@ def zoo(tmp_path_factory):
     untrained_checkpoint(root / "pp-m3ddpg-s1", "predator-prey", "m3ddpg", "ddpg", seed=1)
     untrained_checkpoint(root / "pp-m3ddpg-s1" / "intermediate" / "episode-0000100", "predator-prey", "m3ddpg", seed=9)
     return root
+
+
+def serial(cache, force=False) -> Execution:
+    return Execution(jobs=1, cache=cache, force=force)
 
 
 def population(root, scenarios=("keep-away", "predator-prey")):
@@ -73,17 +78,17 @@ def test_cells_are_identical_whatever_the_order_and_the_number_of_jobs(zoo, tmp_
     cells = plan(population(zoo))
     assert len(cells) == 8
     settings = EvaluationSettings(count=300)
-    serial = crossplay(cells, settings, tmp_path / "a", jobs=1)
-    parallel = crossplay(cells[::-1], settings, tmp_path / "b", jobs=2)
+    one_job = crossplay(cells, settings, serial(tmp_path / "a"))
+    parallel = crossplay(cells[::-1], settings, Execution(jobs=2, cache=tmp_path / "b"))
     key = ["env", "normal_checkpoint", "adversary_checkpoint", "config"]
-    pd.testing.assert_frame_equal(serial.sort_values(key, ignore_index=True),
+    pd.testing.assert_frame_equal(one_job.sort_values(key, ignore_index=True),
                                   parallel.sort_values(key, ignore_index=True), check_exact=True)
-    assert len(serial) == 8 * 300 and not serial.isna().any().any()
+    assert len(one_job) == 8 * 300 and not one_job.isna().any().any()
 
 
 def test_tables_hold_what_they_say(zoo, tmp_path) -> None:
     cells = plan(population(zoo))
-    episodes = crossplay(cells, EvaluationSettings(count=50), tmp_path)
+    episodes = crossplay(cells, EvaluationSettings(count=50), serial(tmp_path))
     assert {"env", "normal_checkpoint", "normal_algo", "adversary_checkpoint", "adversary_algo", "config",
             "normal_reward", "adversary_reward"} <= set(episodes.columns)
     row = episodes[(episodes.env == "predator-prey") & episodes.normal_checkpoint.str.endswith("pp-m3ddpg-s1")
@@ -110,10 +115,10 @@ def test_cache_skips_done_cells_keys_by_content_and_force_recomputes(zoo, tmp_pa
     def record(cell, was_computed):
         computed.append(was_computed)
 
-    first = crossplay(cells, settings, tmp_path / "cache", on_cell=record)
+    first = crossplay(cells, settings, serial(tmp_path / "cache"), on_cell=record)
     assert computed == [True] * 4
     computed.clear()
-    again = crossplay(cells, settings, tmp_path / "cache", on_cell=record)
+    again = crossplay(cells, settings, serial(tmp_path / "cache"), on_cell=record)
     assert computed == [False] * 4
     pd.testing.assert_frame_equal(first, again, check_exact=True)
     # a moved checkpoint keeps its results: the key is its weights' hash, not its path
@@ -121,13 +126,13 @@ def test_cache_skips_done_cells_keys_by_content_and_force_recomputes(zoo, tmp_pa
     shutil.copytree(zoo / "ka-maddpg-s0", moved / "ka-maddpg-s0")
     shutil.copytree(zoo / "ka-m3ddpg-s1", moved / "ka-m3ddpg-s1")
     computed.clear()
-    crossplay(plan(population(moved, ["keep-away"])), settings, tmp_path / "cache", on_cell=record)
+    crossplay(plan(population(moved, ["keep-away"])), settings, serial(tmp_path / "cache"), record)
     assert computed == [False] * 4
     computed.clear()
-    crossplay(cells, EvaluationSettings(count=100, deterministic=True), tmp_path / "cache", on_cell=record)
+    crossplay(cells, EvaluationSettings(count=100, deterministic=True), serial(tmp_path / "cache"), record)
     assert computed == [True] * 4
     computed.clear()
-    forced = crossplay(cells, settings, tmp_path / "cache", force=True, on_cell=record)
+    forced = crossplay(cells, settings, serial(tmp_path / "cache", force=True), record)
     assert computed == [True] * 4
     pd.testing.assert_frame_equal(first, forced, check_exact=True)
 
@@ -143,22 +148,22 @@ def test_an_interrupted_run_keeps_its_finished_cells(zoo, tmp_path) -> None:
             raise KeyboardInterrupt
 
     with pytest.raises(KeyboardInterrupt):
-        crossplay(cells, settings, tmp_path / "cache", on_cell=interrupt_after_three)
+        crossplay(cells, settings, serial(tmp_path / "cache"), on_cell=interrupt_after_three)
     computed = {}
-    resumed = crossplay(cells, settings, tmp_path / "cache",
+    resumed = crossplay(cells, settings, serial(tmp_path / "cache"),
                         on_cell=lambda cell, was_computed: computed.__setitem__(cell.id, was_computed))
     assert [cell_id for cell_id, was in computed.items() if not was] == done
     assert sum(computed.values()) == len(cells) - 3
-    pd.testing.assert_frame_equal(resumed, crossplay(cells, settings, tmp_path / "fresh"), check_exact=True)
+    pd.testing.assert_frame_equal(resumed, crossplay(cells, settings, serial(tmp_path / "fresh")), check_exact=True)
 
 
 def test_an_unreadable_cache_entry_is_recomputed(zoo, tmp_path) -> None:
     cells = plan(population(zoo, ["keep-away"]))[:1]
     settings = EvaluationSettings(count=20)
-    first = crossplay(cells, settings, tmp_path)
+    first = crossplay(cells, settings, serial(tmp_path))
     outputs = list(tmp_path.rglob("output.pkl"))
     assert len(outputs) == 1
     outputs[0].write_bytes(b"not a pickle")
     with pytest.warns(UserWarning, match="could not be read"):
-        again = crossplay(cells, settings, tmp_path)
+        again = crossplay(cells, settings, serial(tmp_path))
     pd.testing.assert_frame_equal(first, again, check_exact=True)

@@ -21,7 +21,7 @@ from tournaments.disruption import (
     write_disruptor,
 )
 from tournaments.population import load_population
-from tournaments.scheduling import run_jobs
+from tournaments.scheduling import Execution, run_jobs
 
 FAST = replace(Hyperparameters(), learning_starts=5000, batch_size=256, buffer_size=100_000)
 
@@ -102,9 +102,9 @@ def test_disruptor_runs_are_cached_by_content(tmp_path) -> None:
     member = victim(tmp_path, "keep-away")
     settings = DisruptSettings(episodes=100, eval_every=100, configs=20, hp=FAST)
     jobs = disruptor_jobs([member], [0, 1], settings, tmp_path / "cache")
-    first = {job_id: (result, computed) for job_id, result, computed in run_jobs(jobs)}
+    first = {job_id: (result, computed) for job_id, result, computed in run_jobs(jobs, Execution(jobs=1))}
     assert all(computed for _, computed in first.values())
-    again = {job_id: (result, computed) for job_id, result, computed in run_jobs(jobs)}
+    again = {job_id: (result, computed) for job_id, result, computed in run_jobs(jobs, Execution(jobs=1))}
     assert not any(computed for _, computed in again.values())
     for job_id, (result, _) in again.items():
         assert result["curve"] == first[job_id][0]["curve"]

@@ -2,16 +2,19 @@
 
 A cell is one (normal checkpoint, adversary checkpoint) pair of one scenario, evaluated on the first
 `settings.count` fixed configurations (`tournaments.evaluation`). Cells are independent cached jobs
-(`tournaments.caching`, `tournaments.scheduling`); `episodes.csv` is tidy, one row per cell and configuration,
-and `matrix.csv` holds the per-cell means.
+(`tournaments.caching`, `tournaments.scheduling`). `run` is the whole tournament, as `arena crossplay` runs it:
+`episodes.csv` is tidy, one row per cell and configuration, `matrix.csv` holds the per-cell means and
+`run.json` the provenance.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable
+import time
+import warnings
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import pandas as pd
@@ -20,14 +23,23 @@ import torch
 from agents.checkpoint import Checkpoint
 from agents.policy import TeamPolicy
 from arena.configs import load
+from arena.files import check_directory, writable_directory, write_csv, write_json
+from tournaments import population
 from tournaments.caching import cached, code_version
 from tournaments.evaluation import EvaluationSettings, evaluate
 from tournaments.population import Member
-from tournaments.scheduling import Job, run_jobs
+from tournaments.provenance import provenance
+from tournaments.scheduling import Execution, Job, run_jobs
 
 EPISODE_COLUMNS = ["env", "normal_checkpoint", "normal_algo", "adversary_checkpoint", "adversary_algo", "config",
                    "normal_reward", "adversary_reward", "normal_sha256", "adversary_sha256"]
 CELL_COLUMNS = ["env", "normal_checkpoint", "normal_algo", "adversary_checkpoint", "adversary_algo"]
+
+
+class CellId(NamedTuple):
+    scenario: str
+    normal: str  # the label of the checkpoint whose normal side plays
+    adversary: str  # the label of the checkpoint whose adversary side plays
 
 
 @dataclass(frozen=True)
@@ -37,8 +49,8 @@ class Cell:
     adversary: Member
 
     @property
-    def id(self) -> tuple[str, str, str]:
-        return self.scenario, self.normal.label, self.adversary.label
+    def id(self) -> CellId:
+        return CellId(self.scenario, self.normal.label, self.adversary.label)
 
 
 def plan(population: dict[str, list[Member]]) -> list[Cell]:
@@ -69,7 +81,7 @@ def cell_jobs(cells: Iterable[Cell], settings: EvaluationSettings, cache: str | 
                                     "adversary": cell.adversary.checkpoint}) for cell in cells]
 
 
-def episodes_table(cells: Iterable[Cell], results: dict[tuple[str, str, str], dict[str, np.ndarray]]) -> pd.DataFrame:
+def episodes_table(cells: Iterable[Cell], results: Mapping[CellId, dict[str, np.ndarray]]) -> pd.DataFrame:
     frames = []
     for cell in cells:
         result = results[cell.id]
@@ -100,15 +112,76 @@ def algorithm_table(matrix: pd.DataFrame) -> pd.DataFrame:
             .reset_index())
 
 
-def crossplay(cells: list[Cell], settings: EvaluationSettings, cache: str | Path, jobs: int = 1,
-              backend: str = "loky", scheduler: str | None = None, force: bool = False,
+def crossplay(cells: list[Cell], settings: EvaluationSettings, execution: Execution,
               on_cell: Callable[[Cell, bool], None] | None = None) -> pd.DataFrame:
     """Evaluate every cell (cached ones are loaded, not recomputed) and return the tidy episodes table.
     `on_cell(cell, computed)` is called as each cell is finished, for progress."""
     by_id = {cell.id: cell for cell in cells}
     results = {}
-    for cell_id, result, computed in run_jobs(cell_jobs(cells, settings, cache), jobs, backend, scheduler, force):
+    for cell_id, result, computed in run_jobs(cell_jobs(cells, settings, execution.cache), execution):
         results[cell_id] = result
         if on_cell is not None:
             on_cell(by_id[cell_id], computed)
     return episodes_table(cells, results)
+
+
+@dataclass(frozen=True)
+class CellsDone:
+    """Progress of a cross-play run: `finished` of `total` cells, `cached` of them loaded from the cache;
+    `last` is the cell just finished (None in the first report, before any)."""
+
+    finished: int
+    total: int
+    cached: int
+    last: Cell | None
+
+
+@dataclass(frozen=True)
+class Outcome:
+    out: Path
+    matrix: pd.DataFrame
+    cells: int
+    cached: int
+
+
+def run(scenarios: Sequence[str], paths: Sequence[str | Path], settings: EvaluationSettings, out: str | Path,
+        execution: Execution | None = None, progress: Callable[[CellsDone], None] | None = None) -> Outcome:
+    """`arena crossplay`: every normal team of the population under `paths` (default: the shipped zoo) against
+    every adversary team, per scenario; episodes.csv, matrix.csv and run.json in `out`.
+
+    Bad input (an `out` that is a file, a bad population) raises before any work; an interrupted run keeps its
+    finished cells in the cache, and the same call continues from them."""
+    out, execution = Path(out), execution or Execution()
+    check_directory(out)
+    teams = population.teams(paths, scenarios)
+    others = sorted({m.checkpoint.meta["profile"] for ms in teams.values() for m in ms} - {settings.profile})
+    if others:
+        warnings.warn(f"some checkpoints were trained in the {', '.join(others)} world; evaluating in "
+                      f"{settings.profile}", stacklevel=2)
+    cells = plan(teams)
+    started = time.perf_counter()
+    done = CellsDone(0, len(cells), 0, None)
+
+    def on_cell(cell: Cell, computed: bool) -> None:
+        nonlocal done
+        done = CellsDone(done.finished + 1, done.total, done.cached + (not computed), cell)
+        if progress is not None:
+            progress(done)
+
+    if progress is not None:
+        progress(done)
+    episodes = crossplay(cells, settings, execution, on_cell)
+    cached = done.cached
+    writable_directory(out)
+    matrix = matrix_table(episodes)
+    write_csv(episodes, out / "episodes.csv")
+    write_csv(matrix, out / "matrix.csv")
+    write_json(provenance(list(teams), settings=settings.as_dict(), cells=len(cells), computed=len(cells) - cached,
+                          cached=cached, wall_time_s=round(time.perf_counter() - started, 3),
+                          cache=str(execution.cache),
+                          population=[{"checkpoint": m.label, "scenario": m.scenario, "sha256": m.sha256,
+                                       "normal_algo": m.algorithm("normal"),
+                                       "adversary_algo": m.algorithm("adversary")}
+                                      for ms in teams.values() for m in ms]),
+               out / "run.json")
+    return Outcome(out, matrix, len(cells), cached)

@@ -12,48 +12,60 @@ training (episode 0) and every `eval_every` disruptor episodes; the final point 
 Stopping: at `episodes`, or earlier by this convergence rule when `patience` > 0: stop at an evaluation point
 once `patience` consecutive points have not brought the normal reward below its lowest value so far by more
 than `tolerance` (return units). The disruptor is a minimiser, so "no new low" is what convergence means here.
+
+A disruptor is a training run (`agents.rollout`, its seeding included) whose normal team is frozen: the victim's
+actors act, and only the disruptor's agents are stored and updated. `run` is a whole `arena disrupt`: every
+victim against every seed, as cached jobs, and the tables, checkpoints and run.json it writes.
 """
 
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Hashable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import pandas as pd
 import torch
 from torch import Tensor
 
-import arena
-from agents.checkpoint import Checkpoint, write_checkpoint
+from agents.checkpoint import Checkpoint, checkpoint_meta, write_checkpoint
 from agents.learner import Hyperparameters, Learner
 from agents.policy import TeamPolicy
-from agents.replay import Batch, ReplayBuffer
-from agents.training import update_rounds_due
+from agents.rollout import Rollout
 from arena.configs import SET_SIZE, load
-from arena.envs import MAX_CYCLES, BatchedEnv, make
+from arena.devices import device_setting
+from arena.envs import BatchedEnv
+from arena.files import check_directory, writable_directory, write_csv, write_json
+from arena.profiles import profile_setting
+from arena.settings import setting
+from tournaments import population
 from tournaments.caching import cached, code_version
 from tournaments.evaluation import EpisodeReturns, EvaluationSettings, evaluate
 from tournaments.population import Member
-from tournaments.scheduling import Job
+from tournaments.provenance import provenance
+from tournaments.scheduling import Execution, Job, ProgressWatch, run_jobs
 
 CURVE_COLUMNS = ["episode", "normal_reward", "adversary_reward", "configs", "update_rounds", "wall_time_s"]
 
 
 @dataclass(frozen=True)
 class DisruptSettings:
-    episodes: int = 20_000
-    eval_every: int = 1000
-    configs: int = SET_SIZE  # fixed configurations behind every curve point
-    num_envs: int = 100
-    patience: int = 0  # 0: train for `episodes`; see the module docstring
-    tolerance: float = 0.0
-    deterministic: bool = False
-    noise_seed: int = 0
-    profile: str = "mpe2"
-    device: str = "cpu"
+    """Everything besides the victim and the seed that determines a disruptor run."""
+
+    episodes: int = setting(20_000, "Disruptor training episodes.")
+    eval_every: int = setting(1000, "Disruptor episodes between learning-curve points.")
+    configs: int = setting(SET_SIZE, f"Fixed configurations behind each curve point (the final point always uses "
+                                     f"all {SET_SIZE}).")
+    num_envs: int = setting(100, "Parallel training worlds.")
+    patience: int = setting(0, "Stop once this many curve points bring no new low of the normal reward (beyond "
+                               "--tolerance); 0 trains for --episodes.")
+    tolerance: float = setting(0.0, "Improvement in return units that counts as a new low.")
+    deterministic: bool = setting(False, "The victim acts with softmax(logits), not samples.")
+    noise_seed: int = setting(0, "Seed of the evaluation's Gumbel noise streams.")
+    profile: str = profile_setting()
+    device: str = device_setting()
     hp: Hyperparameters = field(default_factory=Hyperparameters)
 
     def __post_init__(self) -> None:
@@ -89,62 +101,25 @@ class LearnerTeam:
         return self.learner.actors(self.learner.pad_observations(obs).transpose(0, 1))
 
 
-class Disruptor:
-    """One disruptor run: the frozen victim, the DDPG learner of the adversary side, its replay and worlds."""
+def zero_sum(env: BatchedEnv, rewards: Mapping[str, Tensor], learners: int) -> Tensor:
+    """Every disruptor agent's reward: minus the normal team's, (B, learners)."""
+    return (-env.team_reward(rewards))[:, None].expand(-1, learners)
+
+
+class Disruptor(Rollout):
+    """One disruptor run: a rollout of the adversary side with DDPG, the victim's normal team frozen."""
 
     def __init__(self, victim: Checkpoint, seed: int, settings: DisruptSettings) -> None:
         spec = victim.spec
-        self.spec, self.victim_checkpoint, self.seed, self.settings = spec, victim, seed, settings
-        device = torch.device(settings.device)
-        adversaries = spec.adversary_team
-        # the learner sees only the adversary side, so its updates cost one DDPG agent, not the whole scenario
-        own = replace(spec, agents=adversaries, normal_team=(),
-                      obs_dims=tuple(spec.obs_dims[spec.agents.index(a)] for a in adversaries))
-        hp = replace(settings.hp, hidden=victim.hidden)  # one network size per checkpoint
-        streams = [int(s) for s in torch.randint(2**62, (4,), generator=torch.Generator().manual_seed(seed))]
-        self.act_generator = torch.Generator(device=device).manual_seed(streams[1])
-        self.update_generator = torch.Generator(device=device).manual_seed(streams[2])
-        self.env_seed = streams[3]
-        self.learner = Learner(own, dict.fromkeys(adversaries, "ddpg"), hp, torch.Generator().manual_seed(streams[0]),
-                               device=device)
-        self.replay = ReplayBuffer(hp.buffer_size, len(adversaries), self.learner.max_obs, spec.act_dim,
-                                   device=device)
-        self.victim = TeamPolicy(victim, "normal", device=device)
+        learners = len(spec.adversary_team)
+        self.victim = TeamPolicy(victim, "normal", device=settings.device)
+        super().__init__(spec, dict.fromkeys(spec.adversary_team, "ddpg"),
+                         replace(settings.hp, hidden=victim.hidden),  # one network size per checkpoint
+                         seed, settings.num_envs, settings.profile, settings.device, frozen=self.victim,
+                         deterministic_frozen=settings.deterministic,
+                         objective=lambda env, rewards: zero_sum(env, rewards, learners))
+        self.victim_checkpoint, self.seed, self.settings = victim, seed, settings
         self.team = LearnerTeam(self.learner)
-        self.envs: dict[int, BatchedEnv] = {}
-        self.episodes = self.transitions = self.update_rounds = 0
-
-    def env(self, num_envs: int) -> BatchedEnv:
-        if num_envs not in self.envs:
-            env = make(self.spec.name, num_envs, profile=self.settings.profile, device=self.settings.device,
-                       seed=self.env_seed)
-            if self.envs:  # a smaller last batch continues the same stream of world draws
-                env.generator.set_state(next(iter(self.envs.values())).generator.get_state())
-            self.envs[num_envs] = env
-        return self.envs[num_envs]
-
-    def run_batch(self, episodes: int) -> None:
-        """One episode in each of `episodes` fresh worlds, the disruptor learning as transitions arrive."""
-        hp, learner = self.learner.hp, self.learner
-        env = self.env(episodes)
-        obs = env.reset()
-        own = learner.pad_observations(obs)
-        adversaries = learner.spec.agents
-        for _ in range(MAX_CYCLES):
-            with torch.no_grad():
-                actions = self.victim.act(obs, self.act_generator, self.settings.deterministic)
-                own_actions = learner.act(own, self.act_generator)
-            actions.update(zip(adversaries, own_actions.unbind(1), strict=True))
-            step = env.step(actions)
-            reward = -env.team_reward(step.rewards)  # zero-sum: minus the normal team's reward
-            next_own = learner.pad_observations(step.obs)
-            self.replay.add(Batch(own, own_actions, reward[:, None].expand(-1, len(adversaries)), next_own))
-            before, self.transitions = self.transitions, self.transitions + episodes
-            for _ in range(update_rounds_due(before, self.transitions, hp)):
-                learner.update(self.replay, self.update_generator)
-                self.update_rounds += 1
-            obs, own = step.obs, next_own
-        self.episodes += episodes
 
     def evaluate(self, count: int) -> EpisodeReturns:
         return evaluate(self.spec.name, self.victim, self.team, self.settings.evaluation(count))
@@ -152,22 +127,11 @@ class Disruptor:
     def checkpoint_meta(self, wall_time: float) -> dict[str, Any]:
         victim = self.victim_checkpoint
         algorithms = {agent.name: agent.algorithm for agent in victim.agents}
-        algorithms.update(dict.fromkeys(self.spec.adversary_team, "ddpg"))
-        return {
-            "scenario": self.spec.name,
-            "profile": self.settings.profile,
-            "agents": [{"name": a.name, "role": a.role, "algorithm": algorithms[a.name], "obs_dim": a.obs_dim,
-                        "act_dim": a.act_dim} for a in victim.agents],
-            "hidden": list(victim.hidden),
-            "hyperparameters": self.learner.hp.as_dict(),
-            "disruptor": {"victim_sha256": victim.sha256, "victim_checkpoint": str(victim.path),
-                          "victim_algo": victim.algorithm("normal"), "settings": self.settings.as_dict()},
-            "episodes": self.episodes,
-            "seed": self.seed,
-            "arena_version": arena.__version__,
-            "torch_version": torch.__version__,
-            "wall_time_s": round(wall_time, 3),
-        }
+        algorithms.update(dict.fromkeys(self.learned, "ddpg"))
+        origin = {"disruptor": {"victim_sha256": victim.sha256, "victim_checkpoint": str(victim.path),
+                                "victim_algo": victim.algorithm("normal"), "settings": self.settings.as_dict()}}
+        return checkpoint_meta(self.spec, self.settings.profile, algorithms, victim.hidden, self.learner.hp.as_dict(),
+                               origin, self.episodes, self.seed, wall_time)
 
     def actor_tensors(self) -> dict[str, Tensor]:
         """A complete checkpoint: the victim's normal actors as they were and the disruptor's actors."""
@@ -246,44 +210,47 @@ def run_key(victim: Member, seed: int, settings: DisruptSettings) -> dict[str, A
             "code_version": code_version()}
 
 
-def disruptor_jobs(victims: list[Member], seeds: list[int], settings: DisruptSettings, cache: str | Path,
-                   progress: Callable[[tuple[str, str, int]], Any] | None = None) -> list[Job]:
-    """One job per victim and disruptor seed; `progress(job id)` gives each job its progress callback."""
+class RunId(NamedTuple):
+    scenario: str
+    victim: str  # the label of the victim's checkpoint in the population
+    seed: int  # the disruptor's seed
+
+
+def disruptor_jobs(victims: list[Member], seeds: Sequence[int], settings: DisruptSettings, cache: str | Path,
+                   progress: Callable[[RunId], Any] | None = None) -> list[Job]:
+    """One job per victim and disruptor seed; `progress(run id)` gives each job its progress callback."""
     function = cached(train_disruptor, cache, ignore=["victim", "progress"])
     jobs = []
     for victim in victims:
         for seed in seeds:
-            job_id = (victim.scenario, victim.label, seed)
-            jobs.append(Job(job_id, function, {"key": run_key(victim, seed, settings),
-                                               "victim": victim.checkpoint,
-                                               "progress": progress(job_id) if progress else None}))
+            run_id = RunId(victim.scenario, victim.label, seed)
+            jobs.append(Job(run_id, function, {"key": run_key(victim, seed, settings), "victim": victim.checkpoint,
+                                               "progress": progress(run_id) if progress else None}))
     return jobs
 
 
-def curves_table(victims: dict[tuple[str, str, int], Member], results: dict[tuple[str, str, int], Any]
-                 ) -> pd.DataFrame:
+def curves_table(victims: Mapping[RunId, Member], results: Mapping[RunId, Any]) -> pd.DataFrame:
     frames = []
-    for job_id, result in results.items():
-        victim = victims[job_id]
+    for run_id, result in results.items():
+        victim = victims[run_id]
         frame = pd.DataFrame(result["curve"])
         frame.insert(0, "env", victim.scenario)
         frame.insert(1, "victim_checkpoint", victim.label)
         frame.insert(2, "victim_algo", victim.algorithm("normal"))
-        frame.insert(3, "disruptor_seed", job_id[2])
+        frame.insert(3, "disruptor_seed", run_id.seed)
         frame.insert(4, "victim_sha256", victim.sha256)
         frames.append(frame)
     return pd.concat(frames, ignore_index=True)
 
 
-def final_tables(victims: dict[tuple[str, str, int], Member], results: dict[tuple[str, str, int], Any]
-                 ) -> tuple[pd.DataFrame, pd.DataFrame]:
+def final_tables(victims: Mapping[RunId, Member], results: Mapping[RunId, Any]) -> tuple[pd.DataFrame, pd.DataFrame]:
     """(one row per run: the normal reward before and after disruption and the gap; one row per run and
     final configuration)."""
     summary, episodes = [], []
-    for job_id, result in results.items():
-        victim = victims[job_id]
+    for run_id, result in results.items():
+        victim = victims[run_id]
         ids = {"env": victim.scenario, "victim_checkpoint": victim.label, "victim_algo": victim.algorithm("normal"),
-               "disruptor_seed": job_id[2]}
+               "disruptor_seed": run_id.seed}
         curve, final = result["curve"], result["final"]
         summary.append({**ids, "victim_sha256": victim.sha256, "episodes": result["episodes"],
                         "converged_early": result["converged"], "initial_normal_reward": curve["normal_reward"][0],
@@ -298,3 +265,89 @@ def final_tables(victims: dict[tuple[str, str, int], Member], results: dict[tupl
 def write_disruptor(directory: Path, result: dict[str, Any]) -> None:
     write_checkpoint(directory, {name: torch.from_numpy(array) for name, array in result["tensors"].items()},
                      result["meta"])
+
+
+def disruptor_folder(victim: Member, seed: int) -> Path:
+    """Where a disruptor's checkpoint goes below the output folder."""
+    return Path("disruptors") / victim.scenario / f"{victim.algorithm('normal')}-{victim.sha256[:12]}" / f"seed-{seed}"
+
+
+@dataclass(frozen=True)
+class RunUpdate:
+    """A disruptor run on its way: `episode` of `total` episodes, the latest curve point's normal reward."""
+
+    run: RunId
+    victim_algo: str
+    episode: int
+    total: int
+    normal_reward: float
+
+
+@dataclass(frozen=True)
+class RunsDone:
+    """`finished` of `total` runs, `cached` of them from the cache; `last` the run just finished (None in the
+    first report) and its final normal reward."""
+
+    finished: int
+    total: int
+    cached: int
+    last: RunId | None
+    final_normal_reward: float | None
+
+
+@dataclass(frozen=True)
+class Outcome:
+    out: Path
+    summary: pd.DataFrame  # final.csv
+    runs: int
+    cached: int
+
+
+def run(victim: str, paths: Sequence[str | Path], seeds: Sequence[int], settings: DisruptSettings, out: str | Path,
+        scenarios: Sequence[str] | None = None, execution: Execution | None = None,
+        progress: Callable[[RunUpdate | RunsDone], None] | None = None) -> Outcome:
+    """`arena disrupt`: a disruptor per victim (see `population.victims`) and seed; curves.csv, final.csv,
+    final_episodes.csv, run.json and every disruptor's checkpoint in `out`.
+
+    Bad input raises before any work; an interrupted run keeps its finished runs in the cache, and the same
+    call continues from them. `progress` is called from a watcher thread too (RunUpdate)."""
+    out, execution = Path(out), execution or Execution()
+    if not seeds or min(seeds) < 0:
+        raise ValueError(f"disruptor seeds must be zero or positive, got {list(seeds)}")
+    check_directory(out)
+    victims = population.victims(victim, paths, scenarios)
+    by_label = {m.label: m for m in victims}
+    started = time.perf_counter()
+
+    def relay(run_id: Hashable, update: dict[str, Any]) -> None:
+        assert isinstance(run_id, RunId) and progress is not None
+        progress(RunUpdate(run_id, by_label[run_id.victim].algorithm("normal"), **update))
+
+    results: dict[RunId, Any] = {}
+    with ProgressWatch(relay) as watch:
+        jobs = disruptor_jobs(victims, seeds, settings, execution.cache, watch.callback if progress else None)
+        done = RunsDone(0, len(jobs), 0, None, None)
+        if progress is not None:
+            progress(done)
+        for run_id, result, computed in run_jobs(jobs, execution):
+            assert isinstance(run_id, RunId)
+            results[run_id] = result
+            done = RunsDone(done.finished + 1, done.total, done.cached + (not computed), run_id,
+                            float(result["final"]["normal_reward"].mean()))
+            if progress is not None:
+                progress(done)
+    by_id = {run_id: by_label[run_id.victim] for run_id in results}
+    writable_directory(out)
+    write_csv(curves_table(by_id, results), out / "curves.csv")
+    summary, final_episodes = final_tables(by_id, results)
+    write_csv(summary, out / "final.csv")
+    write_csv(final_episodes, out / "final_episodes.csv")
+    for run_id, result in results.items():
+        write_disruptor(out / disruptor_folder(by_id[run_id], run_id.seed), result)
+    write_json(provenance(sorted({m.scenario for m in victims}), settings=settings.as_dict(), runs=len(results),
+                          cached=done.cached, wall_time_s=round(time.perf_counter() - started, 3),
+                          cache=str(execution.cache), victims=[{"checkpoint": m.label, "scenario": m.scenario,
+                                                                "sha256": m.sha256, "algo": m.algorithm("normal")}
+                                                               for m in victims], seeds=list(seeds)),
+               out / "run.json")
+    return Outcome(out, summary, len(results), done.cached)

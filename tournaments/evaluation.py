@@ -10,8 +10,8 @@ Reproducibility is by construction, not by luck of floating point:
   2500 in the 6th digit of a return). A configuration's result is therefore the same whatever `count`, the
   order of cells, the number of jobs or the machine's scheduling.
 
-`BLOCK` is the whole set: one block of 2500 worlds was 2x faster per cell than five of 500 (0.08 s vs 0.20 s on
-keep-away, 2 CPU cores), and a smaller `count` costs at most one block.
+`BLOCK` is the whole set: one block of 2500 worlds is faster per cell than several smaller ones (measured by
+`benchmarks/crossplay_speed.py`), and a smaller `count` costs at most one block.
 """
 
 from __future__ import annotations
@@ -27,8 +27,11 @@ from torch import Tensor
 
 from agents.sampling import softmax
 from arena.configs import SET_SIZE, load
+from arena.devices import check_device, device_setting
 from arena.envs import MAX_CYCLES, make
+from arena.profiles import get_profile, profile_setting
 from arena.scenarios import get
+from arena.settings import setting
 
 BLOCK = SET_SIZE
 
@@ -47,18 +50,20 @@ class Team(Protocol):
 class EvaluationSettings:
     """Everything besides the two teams that determines an evaluation's numbers."""
 
-    count: int = SET_SIZE  # the first `count` configurations of the set
-    deterministic: bool = False  # softmax(logits) instead of Gumbel-softmax samples
-    noise_seed: int = 0
-    profile: str = "mpe2"
-    dtype: str = "float32"
-    device: str = "cpu"
+    count: int = setting(SET_SIZE, f"Evaluate on the first N of the {SET_SIZE} fixed configurations.")
+    deterministic: bool = setting(False, "Act with softmax(logits) instead of Gumbel-softmax samples.")
+    noise_seed: int = setting(0, "Seed of the per-configuration Gumbel noise streams.")
+    profile: str = profile_setting()
+    dtype: str = setting("float32", "The teams' and the worlds' float type: float32 or float64.")
+    device: str = device_setting()
 
     def __post_init__(self) -> None:
         if not isinstance(self.count, int) or not 1 <= self.count <= SET_SIZE:
             raise ValueError(f"the number of configurations must be between 1 and {SET_SIZE}, got {self.count!r}")
         if self.dtype not in ("float32", "float64"):
             raise ValueError(f"dtype must be float32 or float64, got {self.dtype!r}")
+        get_profile(self.profile)
+        check_device(self.device)
 
     def as_dict(self) -> dict[str, object]:
         return {"count": self.count, "deterministic": self.deterministic, "noise_seed": self.noise_seed,

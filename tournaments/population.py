@@ -16,7 +16,9 @@ from pathlib import Path
 import torch
 
 from agents.checkpoint import META, WEIGHTS, Checkpoint, CheckpointError, load_checkpoint
+from agents.learner import ALGORITHMS
 from agents.policy import TeamPolicy
+from arena.scenarios import NAMES
 
 ZOO = Path(__file__).resolve().parent.parent / "agents" / "zoo"
 SKIPPED_FOLDERS = {"intermediate"}
@@ -113,5 +115,37 @@ def require_teams(members: Sequence[Member], scenarios: Iterable[str]) -> dict[s
     return split
 
 
+def teams(paths: Sequence[str | Path], scenarios: Iterable[str]) -> dict[str, list[Member]]:
+    """The population under `paths` (the shipped zoo if there are none), split by scenario; PopulationError or
+    CheckpointError naming the bad path or file."""
+    return require_teams(load_population(paths or default_population()), scenarios)
+
+
+def victims(victim: str, paths: Sequence[str | Path], scenarios: Sequence[str] | None = None) -> list[Member]:
+    """The teams to freeze for disruption: every checkpoint of the population under `paths` whose normal team
+    was trained with the algorithm `victim`, or the checkpoint(s) at the path `victim`; within `scenarios`
+    (default: all, or every scenario the victim path has)."""
+    if victim in ALGORITHMS:
+        chosen = {name: [m for m in found if m.algorithm("normal") == victim]
+                  for name, found in teams(paths, scenarios or NAMES).items()}
+        missing = [name for name, found in chosen.items() if not found]
+        if missing:
+            raise PopulationError(f"the population has no checkpoint whose normal team is {victim} for "
+                                  f"{', '.join(missing)}; choose --envs accordingly or add such checkpoints with "
+                                  "--population")
+        return [m for found in chosen.values() for m in found]
+    if not Path(victim).exists():
+        raise PopulationError(f"unknown victim {victim!r}: give an algorithm ({', '.join(ALGORITHMS)}) or a "
+                              "checkpoint path")
+    members = load_population([victim])
+    if not members:
+        raise PopulationError(f"no checkpoint found under {victim}")
+    if scenarios is not None:
+        members = [m for m in members if m.scenario in scenarios]
+        if not members:
+            raise PopulationError(f"the victim {victim} has no checkpoint for {', '.join(scenarios)}")
+    return members
+
+
 __all__ = ["ZOO", "CheckpointError", "Member", "PopulationError", "default_population", "find_checkpoints",
-           "for_scenario", "load_population", "require_teams"]
+           "for_scenario", "load_population", "require_teams", "teams", "victims"]

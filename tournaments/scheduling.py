@@ -11,8 +11,10 @@ from __future__ import annotations
 
 import json
 import os
+import tempfile
+import threading
 import warnings
-from collections.abc import Hashable, Iterator, Sequence
+from collections.abc import Callable, Hashable, Iterator, Sequence
 from contextlib import ExitStack
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -21,8 +23,31 @@ from typing import Any
 from joblib import Parallel, delayed, parallel_config
 
 from arena.files import atomic_write_bytes
+from arena.settings import setting
+from tournaments.caching import DEFAULT_CACHE
 
 BACKENDS = ("loky", "dask")
+
+
+@dataclass(frozen=True)
+class Execution:
+    """Where and how a tournament's jobs run; nothing here changes a number."""
+
+    jobs: int | None = setting(None, "Parallel jobs (local processes); default all cores.")
+    backend: str = setting("loky", "loky (local processes) or dask (a dask.distributed cluster, see --scheduler).")
+    scheduler: str | None = setting(None, "Address of the dask scheduler, e.g. tcp://HOST:8786 (with --backend "
+                                          "dask).")
+    cache: Path = setting(DEFAULT_CACHE, "Folder of finished cells and runs, keyed by their content; re-runs "
+                                         "skip what is there.")
+    force: bool = setting(False, "Recompute everything, ignoring the cache.")
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "cache", Path(self.cache))
+        check_backend(self.backend, self.scheduler, self.n_jobs)
+
+    @property
+    def n_jobs(self) -> int:
+        return self.jobs if self.jobs is not None else os.cpu_count() or 1
 
 
 @dataclass(frozen=True)
@@ -60,11 +85,10 @@ def check_backend(backend: str, scheduler: str | None, jobs: int) -> None:
         raise ValueError(f"--jobs must be at least 1, got {jobs}")
 
 
-def run_jobs(jobs: Sequence[Job], n_jobs: int = 1, backend: str = "loky", scheduler: str | None = None,
-             force: bool = False) -> Iterator[tuple[Hashable, Any, bool]]:
+def run_jobs(jobs: Sequence[Job], execution: Execution) -> Iterator[tuple[Hashable, Any, bool]]:
     """Yield (job id, result, whether it was computed now) for every job: cached ones first, the others as
-    they finish, in any order. `force` recomputes (and re-stores) every job."""
-    check_backend(backend, scheduler, n_jobs)
+    they finish, in any order. `execution.force` recomputes (and re-stores) every job."""
+    force, backend, scheduler, n_jobs = execution.force, execution.backend, execution.scheduler, execution.n_jobs
     pending: list[tuple[Job, bool]] = []  # (job, whether to overwrite its cache entry)
     for job in jobs:
         if force or not job.is_cached():
@@ -114,3 +138,38 @@ class ProgressFile:
             return json.loads(self.path.read_text())
         except (OSError, ValueError):
             return None
+
+
+class ProgressWatch:
+    """Progress from jobs in other processes: `callback(job id)` gives each job a ProgressFile, and while the
+    watch is open a thread reads them every `interval` seconds and calls `report(job id, update)` with each
+    update it has not reported yet."""
+
+    def __init__(self, report: Callable[[Hashable, dict[str, Any]], None], interval: float = 0.5) -> None:
+        self.report, self.interval = report, interval
+        self.files: dict[Hashable, ProgressFile] = {}
+        self.seen: dict[Hashable, dict[str, Any]] = {}
+        self.stop = threading.Event()
+
+    def __enter__(self) -> ProgressWatch:
+        self.folder = tempfile.TemporaryDirectory(prefix="arena-progress-")
+        self.thread = threading.Thread(target=self._poll, daemon=True)
+        self.thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop.set()
+        self.thread.join()
+        self.folder.cleanup()
+
+    def callback(self, job_id: Hashable) -> ProgressFile:
+        self.files[job_id] = ProgressFile(Path(self.folder.name) / f"{len(self.files)}.json")
+        return self.files[job_id]
+
+    def _poll(self) -> None:
+        while not self.stop.wait(self.interval):
+            for job_id, file in list(self.files.items()):
+                update = file.read()
+                if update is not None and update != self.seen.get(job_id):
+                    self.seen[job_id] = update
+                    self.report(job_id, update)

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import importlib
 import json
+from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -109,3 +111,39 @@ def build_package_data(names: tuple[str, ...] = NAMES, count: int = SET_SIZE) ->
                                       "continuous_actions=True).reset(seed=i)"}
     (data_dir() / MANIFEST).write_text(json.dumps(entries, indent=2) + "\n")
     return entries
+
+
+@dataclass(frozen=True)
+class Verification:
+    """One scenario's set checked twice against its manifest hash: the shipped file, and a regeneration."""
+
+    scenario: str
+    count: int  # configurations in the shipped file (0 if it could not be read)
+    expected: str  # the manifest's sha256
+    shipped_ok: bool
+    regenerated: str  # the regenerated set's sha256
+    problem: str = ""  # why the shipped file could not be read
+
+    @property
+    def regenerated_ok(self) -> bool:
+        return self.regenerated == self.expected
+
+
+def verify(names: Sequence[str]) -> list[Verification]:
+    """`arena configs verify`: each set's shipped file and its regeneration from mpe2 against the manifest
+    (ConfigSetError if the manifest itself cannot be read)."""
+    import arena.configs as configs  # looked up at call time, so a test can stand in another manifest
+
+    entries = configs.manifest()
+    checks = []
+    for name in names:
+        entry = entries.get(name, {})
+        expected, problem = str(entry.get("sha256", "")), ""
+        try:
+            shipped = configs.load(name)
+            shipped_ok, count = shipped.sha256 == expected, len(shipped)
+        except configs.ConfigSetError as error:
+            shipped_ok, count, problem = False, 0, str(error)
+        regenerated = generate(name, int(entry.get("count", count) or 0))  # type: ignore[call-overload]
+        checks.append(Verification(name, count, expected, shipped_ok, regenerated.sha256, problem))
+    return checks

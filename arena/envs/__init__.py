@@ -70,8 +70,8 @@ class BatchedEnv:
         self.adversary_team: list[str] = list(self.spec.adversary_team)
         self.state: WorldState | None = None
         self.t = 0
-        # torch.compile fuses the whole step into a few vectorised loops (1.3-2.3x faster on CPU) at the price of a
-        # one-off compilation (seconds, cached on disk); the eager path is the same function.
+        # torch.compile fuses the whole step into a few vectorised loops (the README's speed table) at the price of
+        # a one-off compilation (cached on disk); the eager path is the same function.
         self._transition = self.transition
         if compile:
             # every scenario, dtype, profile and batch size specialises the one `transition` function
