@@ -17,13 +17,7 @@ import typer
 from arena.settings import Fields, options_from, parse_ints
 
 if TYPE_CHECKING:
-    from rich.console import Console
-    from rich.progress import Progress
-
-    from agents.training import Progress as TrainProgress
-    from agents.training import TrainConfig
-    from tournaments.crossplay import CellsDone
-    from tournaments.disruption import RunsDone, RunUpdate
+    from arena.display import Bars
 
 app = typer.Typer(no_args_is_help=True, add_completion=False, pretty_exceptions_enable=False,
                   help="Robustness evaluation and tournaments for multi-agent RL on the particle worlds (M3DDPG).")
@@ -59,14 +53,6 @@ def one_line_errors() -> Iterator[None]:
         fail(str(error))
 
 
-def console() -> Console:
-    """A rich console that does not squeeze tables when output goes to a pipe or a CI log."""
-    from rich.console import Console
-
-    plain = Console()
-    return plain if plain.is_terminal else Console(width=140)
-
-
 def scenario_names(envs: str) -> list[str]:
     from arena.scenarios import parse_list
 
@@ -80,56 +66,44 @@ def stamped(out: Path | None, name: str) -> Path:
     return out if out is not None else Path("runs") / f"{name}-{time.strftime('%Y%m%d-%H%M%S')}"
 
 
-def progress_bar(*fields: str) -> Progress:
-    from rich.progress import (
-        BarColumn,
-        MofNCompleteColumn,
-        Progress,
-        TextColumn,
-        TimeElapsedColumn,
-        TimeRemainingColumn,
-    )
-
-    return Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
-                    *(TextColumn(f"{{task.fields[{name}]}}") for name in fields), TimeElapsedColumn(),
-                    TimeRemainingColumn(), console=console())
+def interrupted(bars: Bars, what: str, cache: Path) -> NoReturn:
+    done = f"{bars.finished} of {bars.total} {what} are" if bars.finished is not None else f"the finished {what} are"
+    fail(f"interrupted: {done} finished and cached in {cache}; run the same command again to continue")
 
 
-def table(title: str, columns: list[str], rows: list[list[str]], right: set[str] = frozenset()) -> None:  # type: ignore[assignment]
-    from rich.table import Table
-
-    shown = Table(title=title)
-    for column in columns:
-        shown.add_column(column, justify="right" if column in right else "left")
-    for row in rows:
-        shown.add_row(*row)
-    console().print(shown)
+def finish(line: str, out: Path, report: bool) -> None:
+    typer.echo(f"{line} -> {out}")
+    if report:
+        make_report([out], out / "report")
 
 
 @app.command()
 def envs() -> None:
     """List the scenarios: agents in mpe2 order, their roles, observation and action sizes."""
+    from arena.display import print_table
     from arena.scenarios import NAMES, SCENARIOS
 
     rows = [[name if i == 0 else "", spec.mpe2_id if i == 0 else "", agent, spec.role(agent), str(spec.obs_dims[i]),
              str(spec.act_dim)] for name in NAMES for spec in [SCENARIOS[name]] for i, agent in enumerate(spec.agents)]
-    table("Scenarios (mpe2 1.1, continuous actions, 25 steps)", ["scenario", "mpe2 id", "agent", "role", "obs", "act"],
-          rows)
+    print_table("Scenarios (mpe2 1.1, continuous actions, 25 steps)", rows,
+                ["scenario", "mpe2 id", "agent", "role", "obs", "act"])
 
 
 @configs_app.command("verify")
 def configs_verify(envs: EnvsOption = "all") -> None:
     """Check the shipped sets against their manifest hashes, then regenerate them from mpe2 and compare."""
     from arena.configs.reference import verify
+    from arena.display import print_table
 
     with one_line_errors():
         checks = verify(scenario_names(envs))
     for check in checks:
         if check.problem:
             typer.secho(f"{check.scenario}: {check.problem}", err=True, fg=typer.colors.RED)
-    table("Configuration sets", ["scenario", "configs", "sha256 (manifest)", "shipped file", "regenerated from mpe2"],
-          [[c.scenario, str(c.count), c.expected[:16] + "...", "ok" if c.shipped_ok else "MISMATCH",
-            "ok" if c.regenerated_ok else f"MISMATCH ({c.regenerated[:16]}...)"] for c in checks])
+    print_table("Configuration sets", [[c.scenario, str(c.count), c.expected[:16] + "...", "ok" if c.shipped_ok else
+                                        "MISMATCH", "ok" if c.regenerated_ok else f"MISMATCH ({c.regenerated[:16]}...)"]
+                                       for c in checks],
+                ["scenario", "configs", "sha256 (manifest)", "shipped file", "regenerated from mpe2"])
     failures = sum((not c.shipped_ok) + (not c.regenerated_ok) for c in checks)
     if failures:
         fail(f"{failures} check(s) failed: the configuration sets do not match their hashes")
@@ -160,7 +134,8 @@ def train(
 ) -> None:
     """Train MADDPG / M3DDPG / DDPG teams on a scenario and write checkpoints the arena can load."""
     from agents.learner import Hyperparameters
-    from agents.training import TrainConfig
+    from agents.training import TrainConfig, train, train_seeds
+    from arena.display import TrainBars
     from arena.files import writable_directory
     from arena.scenarios import canonical_name
 
@@ -171,25 +146,12 @@ def train(
         out = writable_directory(stamped(out, f"train-{settings.scenario}-{settings.normal_algo}-vs-"
                                               f"{settings.adversary_algo}"))
         if seeds is None:
-            typer.echo(f"checkpoint written to {train_with_progress(settings, out, resume)}")
+            with TrainBars(settings.scenario, settings.episodes) as bars:
+                path = train(settings, out, resume, progress=bars)
+            typer.echo(f"checkpoint written to {path}")
             return
-        from agents.training import train_seeds
-
         for path in train_seeds(settings, parse_ints(seeds, "--seeds"), out, jobs, resume):
             typer.echo(f"trained {path}")
-
-
-def train_with_progress(config: TrainConfig, out: Path, resume: bool) -> Path:
-    from agents.training import train
-
-    with progress_bar("rewards", "rate") as bar:
-        task = bar.add_task(f"train {config.scenario}", total=config.episodes, rewards="", rate="")
-
-        def show(progress: TrainProgress) -> None:
-            bar.update(task, completed=progress.episodes, rate=f"{progress.env_steps_per_s:,.0f} env-steps/s",
-                       rewards=" ".join(f"{side} {value:8.2f}" for side, value in progress.team_rewards.items()))
-
-        return train(config, out, resume=resume, progress=show)
 
 
 @app.command()
@@ -205,36 +167,20 @@ def crossplay(
 
     Writes episodes.csv (one row per cell and configuration), matrix.csv (per-cell means) and run.json.
     """
+    from arena.display import CrossplayBars, print_frame
     from tournaments import crossplay
     from tournaments.evaluation import EvaluationSettings
     from tournaments.scheduling import Execution
 
-    names = scenario_names(envs)
-    done: CellsDone | None = None
-    with one_line_errors(), progress_bar("note") as bar:
-        task = bar.add_task("cross-play cells", total=None, note="")
-
-        def show(progress: CellsDone) -> None:
-            nonlocal done
-            done = progress
-            note = f"{progress.last.scenario} ({progress.cached} from cache)" if progress.last else ""
-            bar.update(task, total=progress.total, completed=progress.finished, note=note)
-
+    with one_line_errors(), CrossplayBars() as bars:
         try:
-            outcome = crossplay.run(names, population or [], EvaluationSettings(**settings), stamped(out, "crossplay"),
-                                    Execution(**execution), show)
+            outcome = crossplay.run(scenario_names(envs), population or [], EvaluationSettings(**settings),
+                                    stamped(out, "crossplay"), Execution(**execution), bars)
         except KeyboardInterrupt:
-            finished = f"{done.finished} of {done.total} cells are" if done else "the finished cells are"
-            fail(f"interrupted: {finished} finished and cached in {execution['cache']}; run the same command again "
-                 "to continue")
-    summary = crossplay.algorithm_table(outcome.matrix)
-    table(f"Cross-play: mean normal-team return over {settings['count']} configurations",
-          ["scenario", "normal", "adversary", "normal return", "adversary return", "cells"],
-          [[r.env, r.normal_algo, r.adversary_algo, f"{r.normal_reward:.3f}", f"{r.adversary_reward:.3f}", str(r.cells)]
-           for r in summary.itertuples()], right={"normal return", "adversary return", "cells"})
-    typer.echo(f"{outcome.cells} cells ({outcome.cached} from the cache) -> {outcome.out}")
-    if report:
-        make_report([outcome.out], outcome.out / "report")
+            interrupted(bars, "cells", execution["cache"])
+    print_frame(f"Cross-play: mean normal-team return over {settings['count']} configurations", outcome.table,
+                ["scenario", "normal", "adversary", "normal return", "adversary return", "cells"])
+    finish(f"{outcome.cells} cells ({outcome.cached} from the cache)", outcome.out, report)
 
 
 @app.command()
@@ -260,48 +206,22 @@ def disrupt(
     from dataclasses import replace
 
     from agents.learner import Hyperparameters
+    from arena.display import DisruptionBars, print_frame
     from tournaments import disruption
     from tournaments.disruption import DisruptSettings
     from tournaments.scheduling import Execution
 
     names = scenario_names(envs) if envs is not None else None
-    done: RunsDone | None = None
-    with one_line_errors(), progress_bar("note") as bar:
-        overall, tasks = bar.add_task("disruptor runs", total=None, note=""), {}
-
-        def show(progress: RunUpdate | RunsDone) -> None:
-            nonlocal done
-            if isinstance(progress, disruption.RunsDone):
-                done = progress
-                if progress.last in tasks:
-                    bar.update(tasks[progress.last], visible=False)
-                note = (f"last: {progress.last.scenario} seed {progress.last.seed} -> "
-                        f"{progress.final_normal_reward:.3f}" if progress.last else "")
-                bar.update(overall, total=progress.total, completed=progress.finished, note=note)
-                return
-            if progress.run not in tasks:
-                tasks[progress.run] = bar.add_task(f"  {progress.run.scenario} {progress.victim_algo} seed "
-                                                   f"{progress.run.seed}", total=progress.total, note="")
-            bar.update(tasks[progress.run], completed=progress.episode,
-                       note=f"normal reward {progress.normal_reward:8.3f}")
-
+    with one_line_errors(), DisruptionBars() as bars:
         try:
             plan = replace(DisruptSettings(**settings), hp=Hyperparameters(**hp))
             outcome = disruption.run(victim, population or [], parse_ints(seeds, "--seeds"), plan,
-                                     stamped(out, "disrupt"), names, Execution(**execution), show)
+                                     stamped(out, "disrupt"), names, Execution(**execution), bars, bars.run)
         except KeyboardInterrupt:
-            finished = f"{done.finished} of {done.total} disruptor runs are" if done else "the finished runs are"
-            fail(f"interrupted: {finished} finished and cached in {execution['cache']}; run the same command again "
-                 "to continue")
-    rows = [[str(env), str(algo), str(group.victim_sha256.nunique()), str(len(group)),
-             *(f"{group[column].mean():.3f}" for column in ("initial_normal_reward", "final_normal_reward", "gap"))]
-            for (env, algo), group in outcome.summary.groupby(["env", "victim_algo"], sort=False)]
-    table("Frozen normal teams against disruptive adversaries (mean return)",
-          ["scenario", "victim", "victims", "runs", "before", "after", "gap"], rows,
-          right={"victims", "runs", "before", "after", "gap"})
-    typer.echo(f"{outcome.runs} disruptor runs ({outcome.cached} from the cache) -> {outcome.out}")
-    if report:
-        make_report([outcome.out], outcome.out / "report")
+            interrupted(bars, "disruptor runs", execution["cache"])
+    print_frame("Frozen normal teams against disruptive adversaries (mean return)", outcome.table,
+                ["scenario", "victim", "victims", "runs", "before", "after", "gap"])
+    finish(f"{outcome.runs} disruptor runs ({outcome.cached} from the cache)", outcome.out, report)
 
 
 def make_report(runs: list[Path], out: Path) -> None:

@@ -139,7 +139,8 @@ class CellsDone:
 @dataclass(frozen=True)
 class Outcome:
     out: Path
-    matrix: pd.DataFrame
+    matrix: pd.DataFrame  # matrix.csv
+    table: pd.DataFrame  # `algorithm_table`: per scenario and pair of algorithms
     cells: int
     cached: int
 
@@ -184,4 +185,4 @@ def run(scenarios: Sequence[str], paths: Sequence[str | Path], settings: Evaluat
                                        "adversary_algo": m.algorithm("adversary")}
                                       for ms in teams.values() for m in ms]),
                out / "run.json")
-    return Outcome(out, matrix, len(cells), cached)
+    return Outcome(out, matrix, algorithm_table(matrix), len(cells), cached)

@@ -298,19 +298,30 @@ class RunsDone:
 @dataclass(frozen=True)
 class Outcome:
     out: Path
-    summary: pd.DataFrame  # final.csv
+    final: pd.DataFrame  # final.csv
+    table: pd.DataFrame  # `victim_table`: per scenario and victim algorithm
     runs: int
     cached: int
 
 
+def victim_table(final: pd.DataFrame) -> pd.DataFrame:
+    """Per scenario and victim algorithm: victims, runs, and the mean normal reward before, after and the gap."""
+    grouped = final.groupby(["env", "victim_algo"], sort=False)
+    return grouped.agg(victims=("victim_sha256", "nunique"), runs=("victim_sha256", "size"),
+                       before=("initial_normal_reward", "mean"), after=("final_normal_reward", "mean"),
+                       gap=("gap", "mean")).reset_index()
+
+
 def run(victim: str, paths: Sequence[str | Path], seeds: Sequence[int], settings: DisruptSettings, out: str | Path,
         scenarios: Sequence[str] | None = None, execution: Execution | None = None,
-        progress: Callable[[RunUpdate | RunsDone], None] | None = None) -> Outcome:
+        progress: Callable[[RunsDone], None] | None = None,
+        run_progress: Callable[[RunUpdate], None] | None = None) -> Outcome:
     """`arena disrupt`: a disruptor per victim (see `population.victims`) and seed; curves.csv, final.csv,
     final_episodes.csv, run.json and every disruptor's checkpoint in `out`.
 
     Bad input raises before any work; an interrupted run keeps its finished runs in the cache, and the same
-    call continues from them. `progress` is called from a watcher thread too (RunUpdate)."""
+    call continues from them. `progress` hears of every finished run, `run_progress` of the runs on their way
+    (from a thread that watches the workers)."""
     out, execution = Path(out), execution or Execution()
     if not seeds or min(seeds) < 0:
         raise ValueError(f"disruptor seeds must be zero or positive, got {list(seeds)}")
@@ -320,12 +331,12 @@ def run(victim: str, paths: Sequence[str | Path], seeds: Sequence[int], settings
     started = time.perf_counter()
 
     def relay(run_id: Hashable, update: dict[str, Any]) -> None:
-        assert isinstance(run_id, RunId) and progress is not None
-        progress(RunUpdate(run_id, by_label[run_id.victim].algorithm("normal"), **update))
+        assert isinstance(run_id, RunId) and run_progress is not None
+        run_progress(RunUpdate(run_id, by_label[run_id.victim].algorithm("normal"), **update))
 
     results: dict[RunId, Any] = {}
     with ProgressWatch(relay) as watch:
-        jobs = disruptor_jobs(victims, seeds, settings, execution.cache, watch.callback if progress else None)
+        jobs = disruptor_jobs(victims, seeds, settings, execution.cache, watch.callback if run_progress else None)
         done = RunsDone(0, len(jobs), 0, None, None)
         if progress is not None:
             progress(done)
@@ -350,4 +361,4 @@ def run(victim: str, paths: Sequence[str | Path], seeds: Sequence[int], settings
                                                                 "sha256": m.sha256, "algo": m.algorithm("normal")}
                                                                for m in victims], seeds=list(seeds)),
                out / "run.json")
-    return Outcome(out, summary, len(results), done.cached)
+    return Outcome(out, summary, victim_table(summary), len(results), done.cached)

@@ -1,0 +1,114 @@
+"""What the `arena` command shows in a terminal: tables and progress bars fed by the library's progress
+callbacks. Only the command line imports this module (rich is imported here, not by the library)."""
+
+from __future__ import annotations
+
+from collections.abc import Hashable
+from types import TracebackType
+from typing import TYPE_CHECKING, Self
+
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+from rich.table import Table
+
+if TYPE_CHECKING:
+    import pandas as pd
+
+    from agents.training import Progress as TrainProgress
+    from tournaments.crossplay import CellsDone
+    from tournaments.disruption import RunsDone, RunUpdate
+
+
+def console() -> Console:
+    """A rich console that does not squeeze tables when output goes to a pipe or a CI log."""
+    plain = Console()
+    return plain if plain.is_terminal else Console(width=140)
+
+
+def print_table(title: str, rows: list[list[str]], columns: list[str]) -> None:
+    """Text columns left, numbers right."""
+    shown = Table(title=title)
+    for i, column in enumerate(columns):
+        numeric = bool(rows) and all(row[i].lstrip("-").replace(".", "", 1).isdigit() for row in rows)
+        shown.add_column(column, justify="right" if numeric else "left")
+    for row in rows:
+        shown.add_row(*row)
+    console().print(shown)
+
+
+def print_frame(title: str, frame: pd.DataFrame, columns: list[str]) -> None:
+    """A library summary table under `columns` as headers, floats to three decimals."""
+    rows = [[f"{value:.3f}" if isinstance(value, float) else str(value) for value in row]
+            for row in frame.itertuples(index=False)]
+    print_table(title, rows, columns)
+
+
+class Bars:
+    """Progress bars with one free-text column per name in `notes`; a context manager, and a progress
+    callback in subclasses. `finished` and `total` are the last counts seen (None before the first)."""
+
+    notes: tuple[str, ...] = ("note",)
+
+    def __init__(self) -> None:
+        self.bars = Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+                             *(TextColumn(f"{{task.fields[{name}]}}") for name in self.notes), TimeElapsedColumn(),
+                             TimeRemainingColumn(), console=console())
+        self.finished: int | None = None
+        self.total: int | None = None
+
+    def add(self, description: str, total: float | None = None) -> int:
+        return int(self.bars.add_task(description, total=total, **dict.fromkeys(self.notes, "")))
+
+    def __enter__(self) -> Self:
+        self.bars.__enter__()
+        return self
+
+    def __exit__(self, kind: type[BaseException] | None, error: BaseException | None,
+                 traceback: TracebackType | None) -> None:
+        self.bars.__exit__(kind, error, traceback)
+
+
+class TrainBars(Bars):
+    notes = ("rewards", "rate")
+
+    def __init__(self, scenario: str, episodes: int) -> None:
+        super().__init__()
+        self.task = self.add(f"train {scenario}", episodes)
+
+    def __call__(self, progress: TrainProgress) -> None:
+        self.bars.update(self.task, completed=progress.episodes, rate=f"{progress.env_steps_per_s:,.0f} env-steps/s",
+                         rewards=" ".join(f"{side} {value:8.2f}" for side, value in progress.team_rewards.items()))
+
+
+class CrossplayBars(Bars):
+    def __init__(self) -> None:
+        super().__init__()
+        self.task = self.add("cross-play cells")
+
+    def __call__(self, progress: CellsDone) -> None:
+        self.finished, self.total = progress.finished, progress.total
+        note = f"{progress.last.scenario} ({progress.cached} from cache)" if progress.last else ""
+        self.bars.update(self.task, total=progress.total, completed=progress.finished, note=note)
+
+
+class DisruptionBars(Bars):
+    """One bar for all runs, and one per run in progress (reported from the workers)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.overall = self.add("disruptor runs")
+        self.runs: dict[Hashable, int] = {}
+
+    def __call__(self, progress: RunsDone) -> None:
+        self.finished, self.total, last = progress.finished, progress.total, progress.last
+        if last in self.runs:
+            self.bars.update(self.runs[last], visible=False)
+        note = f"last: {last.scenario} seed {last.seed} -> {progress.final_normal_reward:.3f}" if last else ""
+        self.bars.update(self.overall, total=progress.total, completed=progress.finished, note=note)
+
+    def run(self, progress: RunUpdate) -> None:
+        run = progress.run
+        if run not in self.runs:
+            self.runs[run] = self.add(f"  {run.scenario} {progress.victim_algo} seed {run.seed}", progress.total)
+        self.bars.update(self.runs[run], completed=progress.episode,
+                         note=f"normal reward {progress.normal_reward:8.3f}")
