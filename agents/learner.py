@@ -201,7 +201,7 @@ class Learner:
             self.actor_rates = self.critic_rates.clone()
         else:  # the released code: every other agent gets alpha in the critic target; the actor ignores MAAL
             others = ~torch.eye(n, dtype=torch.bool)
-            self.critic_rates = torch.where(minimax & others, hp.alpha, 0.0).to(dtype)
+            self.critic_rates = torch.where(minimax & others, torch.tensor(hp.alpha, dtype=dtype), 0.0)
             self.actor_rates = torch.zeros_like(rates)
         self.critic_rates, self.actor_rates = self.critic_rates.to(self.device), self.actor_rates.to(self.device)
         # fixed at construction, so the update round never reads a device value to decide its path

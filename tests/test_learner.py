@@ -3,10 +3,12 @@ per agent and variable, Gumbel-softmax samples, and how the MAAL variants differ
 
 from __future__ import annotations
 
+import copy
+
 import pytest
 import torch
-from torch.nn import functional
 
+from agents import maal
 from agents.ensemble import EnsembleMLP, linear
 from agents.learner import Hyperparameters, Learner, clip_per_member
 from agents.replay import Batch, ReplayBuffer
@@ -14,20 +16,22 @@ from agents.sampling import gumbel_softmax
 from arena.scenarios import get
 
 
-def make_learner(algorithms: str | dict[str, str], scenario: str = "predator-prey", **hp) -> Learner:
+def make_learner(algorithms: str | dict[str, str], scenario: str = "predator-prey",
+                 dtype: torch.dtype = torch.float32, **hp) -> Learner:
     spec = get(scenario)
     algos = algorithms if isinstance(algorithms, dict) else dict.fromkeys(spec.agents, algorithms)
-    return Learner(spec, algos, Hyperparameters(batch_size=64, **hp), torch.Generator().manual_seed(0))
+    return Learner(spec, algos, Hyperparameters(batch_size=64, **hp), torch.Generator().manual_seed(0), dtype=dtype)
 
 
 def filled_replay(learner: Learner, n: int = 2000) -> ReplayBuffer:
     spec = learner.spec
     g = torch.Generator().manual_seed(1)
-    replay = ReplayBuffer(n, spec.num_agents, learner.max_obs, spec.act_dim)
+    replay = ReplayBuffer(n, spec.num_agents, learner.max_obs, spec.act_dim, dtype=learner.dtype)
     obs = torch.randn(n, spec.num_agents, learner.max_obs, generator=g) * learner_pad(learner)
     next_obs = torch.randn(n, spec.num_agents, learner.max_obs, generator=g) * learner_pad(learner)
     actions = torch.softmax(torch.randn(n, spec.num_agents, spec.act_dim, generator=g), -1)
-    replay.add(Batch(obs, actions, torch.randn(n, spec.num_agents, generator=g), next_obs))
+    rewards = torch.randn(n, spec.num_agents, generator=g)
+    replay.add(Batch(*(x.to(learner.dtype) for x in (obs, actions, rewards, next_obs))))
     return replay
 
 
@@ -70,19 +74,31 @@ def test_ensemble_members_learn_independently() -> None:
         assert grad[0].abs().sum() == 0 and grad[2].abs().sum() == 0 and grad[1].abs().sum() > 0
 
 
-def test_ddpg_critics_are_local() -> None:
-    spec = get("physical-deception")
-    learner = make_learner({"adversary_0": "ddpg", "agent_0": "maddpg", "agent_1": "ddpg"}, "physical-deception")
+@pytest.mark.parametrize("scenario", ["physical-deception", "predator-prey"])
+def test_each_ddpg_critic_sees_its_own_observation_and_action_and_nothing_else(scenario: str) -> None:
+    """Lowe et al. 2017's DDPG baseline is Q_i(o_i, a_i). After some update rounds (so masked weights would have
+    moved if their gradients leaked), each DDPG critic's Q changes with its own observation and its own action
+    and with no other agent's; the centralised critics beside them change with every agent's."""
+    spec = get(scenario)
+    algos = {agent: "ddpg" if i % 2 == 0 else "maddpg" for i, agent in enumerate(spec.agents)}
+    learner = make_learner(algos, scenario)
+    run_rounds(learner, filled_replay(learner), rounds=2)
     g = torch.Generator().manual_seed(0)
-    obs = torch.randn(3, 16, 3, learner.max_obs, generator=g)
-    actions = torch.rand(3, 16, 3, spec.act_dim, generator=g)
+    n = spec.num_agents
+    obs = torch.randn(n, 16, n, learner.max_obs, generator=g) * learner_pad(learner)
+    actions = torch.rand(n, 16, n, spec.act_dim, generator=g)
     q = learner.q(learner.critics, obs, actions)
-    changed_obs, changed_actions = obs.clone(), actions.clone()
-    changed_obs[:, :, 1] += 1.0  # agent_0's observation and action change
-    changed_actions[:, :, 1] += 1.0
-    q2 = learner.q(learner.critics, changed_obs, changed_actions)
-    assert torch.equal(q[0], q2[0]) and torch.equal(q[2], q2[2])  # the DDPG critics never see agent_0
-    assert not torch.equal(q[1], q2[1])  # the centralised one does
+    for j in range(n):
+        for what in ("obs", "action"):
+            changed_obs, changed_actions = obs.clone(), actions.clone()
+            if what == "obs":
+                changed_obs[:, :, j, :spec.obs_dims[j]] += 1.0
+            else:
+                changed_actions[:, :, j] += 0.5
+            changed = learner.q(learner.critics, changed_obs, changed_actions) != q  # (K, b)
+            for i, algo in enumerate(learner.algorithms):
+                sees = algo != "ddpg" or i == j
+                assert bool(changed[i].all()) if sees else not bool(changed[i].any()), (algo, i, what, j)
 
 
 def test_clip_per_member_is_tf_clip_by_norm() -> None:
@@ -109,28 +125,50 @@ def test_m3ddpg_with_zero_rates_is_maddpg_bit_for_bit() -> None:
         assert torch.equal(a, b)
 
 
-def test_m3ddpg_departs_from_maddpg() -> None:
-    replay = filled_replay(make_learner("maddpg"))
-    base = run_rounds(make_learner("maddpg"), replay)
-    minimax = run_rounds(make_learner("m3ddpg", alpha=0.1), replay)
-    assert not all(torch.equal(a, b) for a, b in zip(base, minimax, strict=True))
+def test_each_perturbation_lowers_q_by_the_first_order_amount() -> None:
+    """For a fixed critic, MAAL moves each other agent's action by its rate down that learner's Q gradient, so
+    Q_i drops by sum_j alpha_ij ||dQ_i/da_j|| to first order (exactly, where no ReLU changes side)."""
+    learner = make_learner("m3ddpg", alpha=1e-3, alpha_team=1e-4, dtype=torch.float64)
+    spec, n = learner.spec, learner.spec.num_agents
+    g = torch.Generator().manual_seed(0)
+    obs = torch.randn(n, 256, n, learner.max_obs, generator=g, dtype=torch.float64) * learner_pad(learner)
+    actions = torch.softmax(torch.randn(n, 256, n, spec.act_dim, generator=g, dtype=torch.float64), -1)
+    critics = learner.critics_at(learner.critics, obs)
+    rates = oracle_rates(learner)[1]
+    perturbed = maal.perturb(critics.action_gradient, actions, rates)
+    point = actions.clone().requires_grad_(True)
+    (gradient,) = torch.autograd.grad(oracle_q(learner, learner.critics, obs, point).sum(), point)
+    drop = oracle_q(learner, learner.critics, obs, actions) - oracle_q(learner, learner.critics, obs, perturbed)
+    first_order = (rates[:, None, :] * gradient.norm(dim=-1)).sum(-1)  # (K, b)
+    assert (drop > 0).all()
+    exact = ((drop / first_order - 1).abs() < 1e-9).double().mean()
+    assert exact > 0.95  # the rest are samples whose step crosses a ReLU kink
+    for i in range(n):  # every other agent's action moved by exactly its rate, its own not at all
+        torch.testing.assert_close((perturbed - actions)[i].norm(dim=-1), rates[i].expand(256, n), rtol=1e-9,
+                                   atol=1e-15)
 
 
-def test_maal_rates_of_the_two_variants() -> None:
-    spec = get("predator-prey")  # three predators (normal) and the prey (adversary)
-    paper = make_learner("m3ddpg", alpha=0.1, alpha_team=0.001)
-    reference = make_learner("m3ddpg", alpha=0.1, alpha_team=0.001, maal_variant="reference-code")
-    team = torch.tensor([spec.role(a) == "normal" for a in spec.agents])
-    same_team = team[:, None] == team[None, :]
-    eye = torch.eye(4, dtype=torch.bool)
-    expected = torch.where(eye, 0.0, torch.where(same_team, 0.001, 0.1))
-    torch.testing.assert_close(paper.critic_rates, expected)
-    torch.testing.assert_close(paper.actor_rates, expected)
-    torch.testing.assert_close(reference.critic_rates, torch.where(eye, 0.0, 0.1))  # teammates get alpha too
-    assert (reference.actor_rates == 0).all()  # the released actor ignores its perturbed Q
-    mixed = make_learner({"adversary_0": "m3ddpg", "adversary_1": "maddpg", "adversary_2": "ddpg",
-                          "agent_0": "m3ddpg"}, alpha=0.1)
-    assert (mixed.critic_rates[1:3] == 0).all() and (mixed.critic_rates[0] > 0).sum() == 3
+@pytest.mark.parametrize("variant", ["paper", "reference-code"])
+def test_the_actor_gradient_is_taken_at_the_perturbed_point(variant: str) -> None:
+    """Eq. 13: the actor's gradient is that of -Q at (own fresh sample, others' actions + eps). The paper variant
+    equals autograd at the perturbed point and not at the unperturbed one; the released code's equals the
+    unperturbed one (its actor loss ignores the perturbed Q)."""
+    learner = make_learner("m3ddpg", alpha=0.1, alpha_team=0.01, maal_variant=variant, dtype=torch.float64)
+    replay = filled_replay(learner)
+    n, b, act = learner.spec.num_agents, learner.hp.batch_size, learner.spec.act_dim
+    g = torch.Generator().manual_seed(4)
+    batch = replay.split(replay.sample((n, b), g))
+    own_uniform = torch.rand((n, act, b), generator=g, dtype=torch.float64)
+    with torch.no_grad():
+        explicit, _ = learner.actor_gradients(batch, own_uniform)
+    params = list(learner.actors.parameters())
+    oracle = {flag: clip_per_member(list(torch.autograd.grad(
+        oracle_actor_loss(learner, batch, own_uniform.transpose(1, 2), perturbed=flag), params)), 0.5)
+        for flag in (True, False)}
+    for mine, expected in zip(explicit, oracle[variant == "paper"], strict=True):
+        torch.testing.assert_close(mine, expected, rtol=1e-9, atol=1e-12)
+    if variant == "paper":  # and the perturbation matters: the unperturbed gradient is another one
+        assert any((mine - other).abs().max() > 1e-6 for mine, other in zip(explicit, oracle[False], strict=True))
 
 
 def test_reference_code_acts_only_through_the_critic_target() -> None:
@@ -156,12 +194,49 @@ def test_an_update_round_improves_the_critic_fit() -> None:
 
 
 def test_targets_follow_by_polyak_averaging() -> None:
-    learner = make_learner("maddpg", tau=0.25)
-    before_target = [p.clone() for p in learner.target_actors.parameters()]
+    """Every target actor and target critic moves to (1 - tau) target + tau online after the round's steps."""
+    learner = make_learner("m3ddpg", tau=0.25)
+    pairs = ((learner.target_actors, learner.actors), (learner.target_critics, learner.critics))
+    before = [[p.clone() for p in target.parameters()] for target, _ in pairs]
     learner.update(filled_replay(learner), torch.Generator().manual_seed(0))
-    for old, new, online in zip(before_target, learner.target_actors.parameters(), learner.actors.parameters(),
-                                strict=True):
-        torch.testing.assert_close(new, 0.75 * old + 0.25 * online)
+    for old_params, (target, online) in zip(before, pairs, strict=True):
+        for old, new, now in zip(old_params, target.parameters(), online.parameters(), strict=True):
+            torch.testing.assert_close(new, 0.75 * old + 0.25 * now)
+
+
+def test_targets_start_independent_or_as_copies() -> None:
+    """Both released code bases create the target networks with their own random initialisation (no initial
+    copy); `target_init="copy"` starts them as copies. Either way the online networks are the same draws."""
+    independent, copied = make_learner("maddpg"), make_learner("maddpg", target_init="copy")
+    for online, target, online_copy, target_copy in (
+            (independent.actors, independent.target_actors, copied.actors, copied.target_actors),
+            (independent.critics, independent.target_critics, copied.critics, copied.target_critics)):
+        for p, t, pc, tc in zip(online.parameters(), target.parameters(), online_copy.parameters(),
+                                target_copy.parameters(), strict=True):
+            assert torch.equal(p, pc) and torch.equal(pc, tc)
+        for p, t in zip(online.weights, target.weights, strict=True):  # biases start at zero in both
+            assert not torch.equal(p, t)
+            torch.testing.assert_close(t.abs().amax((1, 2)), p.abs().amax((1, 2)), rtol=0.1, atol=0)  # same bound
+
+
+def test_actor_and_critic_rates_are_separate_tensors() -> None:
+    learner = make_learner("m3ddpg", alpha=0.1)
+    learner.actor_rates.zero_()
+    assert learner.critic_rates.any()
+
+
+def test_maal_rates_are_the_papers() -> None:
+    """The learners' rates against the paper's teams written out (not the scenario's own roles)."""
+    for scenario in NORMAL_TEAMS:
+        for variant in ("paper", "reference-code"):
+            learner = make_learner("m3ddpg", scenario, alpha=0.1, alpha_team=0.001, maal_variant=variant)
+            critic, actor = oracle_rates(learner)
+            torch.testing.assert_close(learner.critic_rates, critic, rtol=0, atol=0)
+            torch.testing.assert_close(learner.actor_rates, actor, rtol=0, atol=0)
+    mixed = make_learner({"adversary_0": "m3ddpg", "adversary_1": "maddpg", "adversary_2": "ddpg",
+                          "agent_0": "m3ddpg"}, alpha=0.1)
+    torch.testing.assert_close(mixed.critic_rates, oracle_rates(mixed)[0], rtol=0, atol=0)
+    assert (mixed.critic_rates[1:3] == 0).all() and (mixed.critic_rates[0] > 0).sum() == 3
 
 
 @pytest.mark.parametrize("field", ["batch_size", "lr_actor", "maal_steps"])
@@ -197,30 +272,96 @@ def test_ensemble_gradients_equal_autograd() -> None:
             torch.testing.assert_close(t, e, rtol=1e-12, atol=1e-12)
 
 
+# The paper's teams, written out (section 5 and the scenario descriptions: each scenario has one adversary; in
+# predator-prey the three slower predators are the normal agents and the prey is the adversary). The oracle
+# builds MAAL's rates and DDPG's local inputs from these, never from the learner's own settings.
+NORMAL_TEAMS = {
+    "covert-communication": {"alice_0", "bob_0"},
+    "keep-away": {"agent_0"},
+    "physical-deception": {"agent_0", "agent_1"},
+    "predator-prey": {"adversary_0", "adversary_1", "adversary_2"},
+}
+
+
+def oracle_rates(learner: Learner) -> tuple[torch.Tensor, torch.Tensor]:
+    """(critic rates, actor rates), (K, N): Eqs. 13-14 with alpha for opponents and alpha_team for teammates in
+    the paper variant; the released code's in `reference-code` (critic: every other agent alpha; actor: none)."""
+    spec, hp = learner.spec, learner.hp
+    normal = NORMAL_TEAMS[spec.name]
+    critic = torch.zeros(spec.num_agents, spec.num_agents, dtype=learner.dtype)
+    actor = torch.zeros_like(critic)
+    for i, (learner_agent, algo) in enumerate(zip(spec.agents, learner.algorithms, strict=True)):
+        for j, agent in enumerate(spec.agents):
+            if algo != "m3ddpg" or i == j:
+                continue
+            opponent = (learner_agent in normal) != (agent in normal)
+            if hp.maal_variant == "paper":
+                critic[i, j] = actor[i, j] = hp.alpha if opponent else hp.alpha_team
+            else:
+                critic[i, j] = hp.alpha
+    return critic, actor
+
+
+def oracle_inputs(learner: Learner, obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+    """Critic inputs (K, b, N * max_obs + N * A): everything for a centralised critic; for a DDPG learner only
+    its own observation and its own action (Lowe et al. 2017's DDPG baseline, the released code's local_q_func),
+    every other column zero."""
+    keep_obs = torch.ones(obs.shape[0], 1, obs.shape[2], 1, dtype=obs.dtype)
+    keep_act = torch.ones(obs.shape[0], 1, obs.shape[2], 1, dtype=obs.dtype)
+    for i, algo in enumerate(learner.algorithms):
+        if algo == "ddpg":
+            keep_obs[i], keep_act[i] = 0.0, 0.0
+            keep_obs[i, 0, i], keep_act[i, 0, i] = 1.0, 1.0
+    return torch.cat(((obs * keep_obs).flatten(2), (actions * keep_act).flatten(2)), -1)
+
+
+def forward(network: EnsembleMLP, x: torch.Tensor) -> torch.Tensor:
+    for layer, (weight, bias) in enumerate(zip(network.weights, network.biases, strict=True)):
+        x = x @ weight + bias
+        x = x.relu() if layer < len(network.weights) - 1 else x
+    return x
+
+
+def oracle_q(learner: Learner, critics: EnsembleMLP, obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+    return forward(critics, oracle_inputs(learner, obs, actions))[..., 0]
+
+
+def oracle_perturb(learner: Learner, critics: EnsembleMLP, obs: torch.Tensor, actions: torch.Tensor,
+                   rates: torch.Tensor) -> torch.Tensor:
+    """MAAL as dadadidodi/m3ddpg writes it: tf.gradients of the batch-mean loss -mean(Q) with respect to each
+    agent's action, tf.nn.l2_normalize'd over that action (x / sqrt(max(sum x^2, 1e-12))), stop-gradient, times
+    the rate, added to every other agent's action; `maal_steps` such steps of rate / steps."""
+    steps = learner.hp.maal_steps
+    eps = torch.zeros_like(actions)
+    for _ in range(steps):
+        point = (actions.detach() + eps).requires_grad_(True)
+        (ascent,) = torch.autograd.grad(-oracle_q(learner, critics, obs, point).mean(1).sum(), point)
+        unit = ascent / ascent.square().sum(-1, keepdim=True).clamp_min(1e-12).sqrt()
+        eps = eps + (rates / steps)[:, None, :, None] * unit
+    return actions + eps.detach()
+
+
+def oracle_actor_loss(learner: Learner, batch: Batch, own_uniform: torch.Tensor, perturbed: bool = True
+                      ) -> torch.Tensor:
+    """Eq. 13 for every learner: -mean Q at (fresh own sample, the others' buffer actions + MAAL perturbation)
+    plus the released code's 1e-3 * mean(logits^2); own_uniform (K, b, A)."""
+    n = learner.spec.num_agents
+    logits = forward(learner.actors, batch.obs.diagonal(dim1=0, dim2=2).permute(2, 0, 1))
+    own = gumbel_softmax(logits, own_uniform)
+    eye = torch.eye(n, dtype=torch.bool)[:, None, :, None]
+    actions = torch.where(eye, own[:, :, None], batch.actions)
+    rates = oracle_rates(learner)[1]
+    if perturbed and rates.any():
+        actions = oracle_perturb(learner, learner.critics, batch.obs, actions, rates)
+    q = oracle_q(learner, learner.critics, batch.obs, actions)
+    return (-q.mean(1) + learner.hp.actor_reg * logits.square().mean((1, 2))).sum()
+
+
 def autograd_round(learner: Learner, replay: ReplayBuffer, generator: torch.Generator) -> None:
-    """One update round written plainly with autograd, drawing the same random numbers in the same order as
-    Learner.update (which keeps them feature-major): the oracle for its explicit gradients."""
+    """One update round written plainly with autograd from the paper and the released code, drawing the same
+    random numbers in the same order as Learner.update (which keeps them feature-major): the oracle for its
+    explicit gradients. It reads no rate, mask or schedule of the learner's, only its networks and optimisers."""
     hp, n, b = learner.hp, learner.spec.num_agents, learner.hp.batch_size
-
-    def forward(network: EnsembleMLP, x: torch.Tensor) -> torch.Tensor:
-        for layer, (weight, bias) in enumerate(zip(network.weights, network.biases, strict=True)):
-            x = x @ weight + bias
-            x = x.relu() if layer < len(network.weights) - 1 else x
-        return x
-
-    def q(critics: EnsembleMLP, obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
-        x = torch.cat((obs.flatten(2), actions.flatten(2)), -1)
-        if learner.critic_mask is not None:
-            x = x * learner.critic_mask.transpose(1, 2)
-        return forward(critics, x)[..., 0]
-
-    def perturb(critics: EnsembleMLP, obs: torch.Tensor, actions: torch.Tensor, rates: torch.Tensor) -> torch.Tensor:
-        eps = torch.zeros_like(actions)
-        for _ in range(hp.maal_steps):
-            point = (actions.detach() + eps).requires_grad_(True)
-            (gradient,) = torch.autograd.grad(q(critics, obs, point).sum(), point)
-            eps = eps - (rates / hp.maal_steps)[:, None, :, None] * functional.normalize(gradient, dim=-1, eps=1e-12)
-        return actions + eps
 
     def step(optimizer: torch.optim.Optimizer, network: EnsembleMLP, loss: torch.Tensor) -> None:
         params = list(network.parameters())
@@ -234,25 +375,20 @@ def autograd_round(learner: Learner, replay: ReplayBuffer, generator: torch.Gene
     next_uniform = torch.rand((n, act, n * b), generator=generator, dtype=learner.dtype).transpose(1, 2)
     own_uniform = torch.rand((n, act, b), generator=generator, dtype=learner.dtype).transpose(1, 2)
     rewards = batch.rewards.diagonal(dim1=0, dim2=2).T
+    # Eq. 14: target actions are Gumbel samples of the target actors, perturbed against the target critic
     next_logits = forward(learner.target_actors, batch.next_obs.flatten(0, 1).transpose(0, 1))
     next_actions = gumbel_softmax(next_logits, next_uniform).view(n, n, b, -1).permute(1, 2, 0, 3).detach()
-    if learner.critic_maal:
-        next_actions = perturb(learner.target_critics, batch.next_obs, next_actions, learner.critic_rates)
-    target = (rewards + hp.gamma * q(learner.target_critics, batch.next_obs, next_actions)).detach()
+    critic_rates = oracle_rates(learner)[0]
+    if critic_rates.any():
+        next_actions = oracle_perturb(learner, learner.target_critics, batch.next_obs, next_actions, critic_rates)
+    target = (rewards + hp.gamma * oracle_q(learner, learner.target_critics, batch.next_obs, next_actions)).detach()
     step(learner.critic_optimizer, learner.critics,
-         (q(learner.critics, batch.obs, batch.actions) - target).square().mean(1).sum())
-    logits = forward(learner.actors, batch.obs.diagonal(dim1=0, dim2=2).permute(2, 0, 1))
-    own = gumbel_softmax(logits, own_uniform)
-    eye = torch.eye(n, dtype=torch.bool)[:, None, :, None]
-    actions = torch.where(eye, own[:, :, None], batch.actions)
-    if learner.actor_maal:
-        actions = perturb(learner.critics, batch.obs, actions, learner.actor_rates)
-    step(learner.actor_optimizer, learner.actors,
-         (-q(learner.critics, batch.obs, actions).mean(1) + hp.actor_reg * logits.square().mean((1, 2))).sum())
+         (oracle_q(learner, learner.critics, batch.obs, batch.actions) - target).square().mean(1).sum())
+    step(learner.actor_optimizer, learner.actors, oracle_actor_loss(learner, batch, own_uniform))
     with torch.no_grad():
         for target_net, online in ((learner.target_critics, learner.critics), (learner.target_actors, learner.actors)):
             for t, p in zip(target_net.parameters(), online.parameters(), strict=True):
-                t.lerp_(p, hp.tau)
+                t.lerp_(p, hp.tau)  # Polyak: (1 - tau) t + tau p
 
 
 @pytest.mark.parametrize(("scenario", "algorithms", "hp"), [
@@ -292,3 +428,62 @@ def test_compiled_update_round_matches_eager() -> None:
     results = [run_rounds(learner, replay) for learner in learners]
     for eager, compiled in zip(*results, strict=True):
         torch.testing.assert_close(compiled, eager, rtol=1e-4, atol=1e-5)
+
+
+def released_order_round(start: Learner, replay: ReplayBuffer, seed: int) -> list[torch.Tensor]:
+    """One update round in the released code's order: agent after agent, each one's target networks moved right
+    after its own steps, so agent i's critic target already sees the moved target actors of agents 0..i-1.
+
+    Learner i's steps touch only row i (its own critic and actor), so the round is emulated exactly with the
+    learner itself: for each i, a copy of the starting learner whose target-actor rows j < i are moved as agent
+    j's steps left them, one simultaneous round, and its row i kept."""
+    n, tau = start.spec.num_agents, start.hp.tau
+    moved_actors = [p.detach().clone() for p in start.target_actors.parameters()]
+    rows: list[list[torch.Tensor]] = []
+    for i in range(n):
+        learner = copy.deepcopy(start)
+        with torch.no_grad():
+            for target, moved in zip(learner.target_actors.parameters(), moved_actors, strict=True):
+                target[:i] = moved[:i]
+        learner.update(replay, torch.Generator().manual_seed(seed))
+        with torch.no_grad():
+            for moved, online, target in zip(moved_actors, learner.actors.parameters(), start.target_actors.parameters(),
+                                             strict=True):
+                moved[i] = target[i].lerp(online[i], tau)
+        rows.append([p[i] for p in parameters(learner)])
+    return [torch.stack(per_agent) for per_agent in zip(*rows, strict=True)]
+
+
+@pytest.mark.parametrize("algo", ["maddpg", "m3ddpg"])
+def test_simultaneous_updates_against_the_released_agent_by_agent_order(algo: str) -> None:
+    """This project updates every agent from the same pre-round parameters (Algorithm 1 as written); the released
+    code steps agents one after another. How far apart one round of each leaves the parameters, per agent, as the
+    norm of the difference over the norm of the round's own change (predator-prey, float64, the paper's tau):
+
+    - on the very first round, when the target networks are fresh independent draws: none for the first agent,
+      at most 0.06% for the predators' critics and 2% for the prey's (the last agent, which sees three moved
+      target actors); the prey's first actor step differs by 8% (MADDPG) to 13% (M3DDPG);
+    - after 200 rounds: at most 0.06% for every critic and 0.001% for every actor.
+    """
+    start = make_learner(algo, alpha=0.01, dtype=torch.float64)
+    replay = filled_replay(start)
+    bounds = {0: (0.15, 0.03), 200: (1e-4, 1e-3)}  # warm-up rounds: (actors, critics)
+    warm_up = torch.Generator().manual_seed(1)
+    done = 0
+    for rounds, (actor_bound, critic_bound) in bounds.items():
+        for _ in range(rounds - done):
+            start.update(replay, warm_up)
+        done = rounds
+        before = parameters(start)
+        simultaneous = copy.deepcopy(start)
+        simultaneous.update(replay, torch.Generator().manual_seed(9))
+        together, in_order = parameters(simultaneous), released_order_round(start, replay, 9)
+        per_module = len(before) // 4  # parameters() lists actors, critics, target actors, target critics
+        for module, bound in ((0, actor_bound), (1, critic_bound)):
+            part = slice(module * per_module, (module + 1) * per_module)
+            change = sum((a - b).flatten(1).square().sum(1) for a, b in zip(together[part], before[part]))
+            gap = sum((a - b).flatten(1).square().sum(1) for a, b in zip(together[part], in_order[part]))
+            relative = (gap / change).sqrt()
+            # the first agent's round is the same computation in both orders (up to the last bits of Adam's
+            # first, sign-like step on near-zero gradients)
+            assert relative[0] < 1e-6 and (relative[1:] > 1e-7).all() and (relative < bound).all(), relative.tolist()

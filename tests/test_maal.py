@@ -88,3 +88,17 @@ def test_k_steps_of_alpha_over_k() -> None:
         manual = manual - torch.where(rates[:, None, :, None] > 0, step, 0.0)
     torch.testing.assert_close(four, manual, rtol=0, atol=1e-12)
     assert (q(four) <= q(one) + 1e-9).all()  # re-linearising does at least as well on a convex Q
+
+
+def test_normalisation_at_the_released_scale() -> None:
+    """dadadidodi/m3ddpg: tf.nn.l2_normalize(tf.gradients(-mean_b Q, a_j), axis=1), i.e. x / sqrt(max(||x||^2,
+    1e-12)) of x = -g / b, written out here as TF computes it. For per-sample gradients far below 1e-6 * b the
+    epsilon caps the step below alpha, exactly as in the released code."""
+    actions, weights, rates = setup()
+    for scale in (1.0, 1e-5, 1e-8):  # ||g|| ~ 1, and below the released code's cut-off of 1e-6 * 64
+        gradient = scale * (weights[:, None] + CURVATURE * actions)
+        x = -gradient / B
+        released = x / x.square().sum(-1, keepdim=True).clamp_min(1e-12).sqrt()
+        expected = actions + rates[:, None, :, None] * released
+        torch.testing.assert_close(maal.perturb(lambda a, g=gradient: g, actions, rates), expected, rtol=1e-12,
+                                   atol=1e-15)

@@ -34,6 +34,7 @@ def test_budget_and_files(tmp_path) -> None:
     meta = json.loads((out / "meta.json").read_text())
     training = meta["training"]
     assert meta["episodes"] == 200 and training["transitions"] == 200 * 25
+    assert meta["hyperparameters"]["target_init"] == "independent"
     # one round per 100 transitions once 500 are stored: the multiples of 100 in (500, 5000]... from 500 on
     assert training["update_rounds"] == (5000 - 500) // 100 + 1
     assert meta["weights_sha256"] == sha256_file(out / "weights.safetensors") == load_checkpoint(out).sha256
