@@ -5,8 +5,9 @@ actions (Eqs. 9-10) by a gradient step on a locally linear Q (Eqs. 11-12), norma
 
     g_j = dQ_i / da_j,    eps_j = -alpha_ij * g_j / ||g_j||,    a*_j = a_j + stop_gradient(eps_j),   j != i
 
-with ||.|| taken per sample over agent j's own action dimensions, at the released code's scale (see `normalised`). `steps` > 1 is the paper's stated future work:
-K normalised steps of alpha / K each, every one re-linearising Q at the actions reached so far.
+with ||.|| taken per sample over agent j's own action dimensions, at the released code's scale (see
+`normalised`). `steps` > 1 is the paper's stated future work: K normalised steps of alpha / K each, every one
+re-linearising Q at the actions reached so far.
 """
 
 from __future__ import annotations

@@ -211,8 +211,7 @@ def test_targets_start_independent_or_as_copies() -> None:
     for online, target, online_copy, target_copy in (
             (independent.actors, independent.target_actors, copied.actors, copied.target_actors),
             (independent.critics, independent.target_critics, copied.critics, copied.target_critics)):
-        for p, t, pc, tc in zip(online.parameters(), target.parameters(), online_copy.parameters(),
-                                target_copy.parameters(), strict=True):
+        for p, pc, tc in zip(online.parameters(), online_copy.parameters(), target_copy.parameters(), strict=True):
             assert torch.equal(p, pc) and torch.equal(pc, tc)
         for p, t in zip(online.weights, target.weights, strict=True):  # biases start at zero in both
             assert not torch.equal(p, t)
@@ -447,8 +446,8 @@ def released_order_round(start: Learner, replay: ReplayBuffer, seed: int) -> lis
                 target[:i] = moved[:i]
         learner.update(replay, torch.Generator().manual_seed(seed))
         with torch.no_grad():
-            for moved, online, target in zip(moved_actors, learner.actors.parameters(), start.target_actors.parameters(),
-                                             strict=True):
+            for moved, online, target in zip(moved_actors, learner.actors.parameters(),
+                                             start.target_actors.parameters(), strict=True):
                 moved[i] = target[i].lerp(online[i], tau)
         rows.append([p[i] for p in parameters(learner)])
     return [torch.stack(per_agent) for per_agent in zip(*rows, strict=True)]
@@ -481,8 +480,8 @@ def test_simultaneous_updates_against_the_released_agent_by_agent_order(algo: st
         per_module = len(before) // 4  # parameters() lists actors, critics, target actors, target critics
         for module, bound in ((0, actor_bound), (1, critic_bound)):
             part = slice(module * per_module, (module + 1) * per_module)
-            change = sum((a - b).flatten(1).square().sum(1) for a, b in zip(together[part], before[part]))
-            gap = sum((a - b).flatten(1).square().sum(1) for a, b in zip(together[part], in_order[part]))
+            change = sum((a - b).flatten(1).square().sum(1) for a, b in zip(together[part], before[part], strict=True))
+            gap = sum((a - b).flatten(1).square().sum(1) for a, b in zip(together[part], in_order[part], strict=True))
             relative = (gap / change).sqrt()
             # the first agent's round is the same computation in both orders (up to the last bits of Adam's
             # first, sign-like step on near-zero gradients)
