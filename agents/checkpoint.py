@@ -180,7 +180,7 @@ def load_checkpoint(path: str | Path) -> Checkpoint:
         tensors = load_file(weights_path)
     except (SafetensorError, OSError, ValueError) as error:
         raise CheckpointError(f"{weights_path}: not a readable safetensors file ({error})") from None
-    expected = {}
+    expected: dict[str, tuple[int, ...]] = {}
     for agent in agents:
         sizes = (agent.obs_dim, *hidden, agent.act_dim)
         for layer, (fan_in, fan_out) in enumerate(itertools.pairwise(sizes)):

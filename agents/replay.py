@@ -21,7 +21,9 @@ class ReplayBuffer:
     def __init__(self, capacity: int, num_agents: int, max_obs: int, act_dim: int,
                  dtype: torch.dtype = torch.float32, device: str | torch.device = "cpu") -> None:
         self.capacity = capacity
-        self.shapes = Batch((num_agents, max_obs), (num_agents, act_dim), (num_agents,), (num_agents, max_obs))
+        # the shape of each of a Batch's fields in a row, in Batch's order
+        self.shapes: tuple[tuple[int, ...], ...] = ((num_agents, max_obs), (num_agents, act_dim), (num_agents,),
+                                                   (num_agents, max_obs))
         self.widths = [math.prod(shape) for shape in self.shapes]
         self.rows = torch.zeros(capacity, sum(self.widths), dtype=dtype, device=device)
         self.size = 0

@@ -10,7 +10,7 @@ from __future__ import annotations
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, Any, NoReturn
+from typing import TYPE_CHECKING, Annotated, Any, NoReturn, cast
 
 import typer
 
@@ -139,7 +139,7 @@ def train(
     from arena.files import writable_directory
     from arena.scenarios import canonical_name
 
-    sides = {"normal_algo": normal_algo or algo, "adversary_algo": adversary_algo or algo}
+    sides: dict[str, Any] = {"normal_algo": normal_algo or algo, "adversary_algo": adversary_algo or algo}
     with one_line_errors():
         settings = TrainConfig(canonical_name(env), **{k: v for k, v in sides.items() if v}, **config,
                                hp=Hyperparameters(**hp))
@@ -269,7 +269,7 @@ def main() -> None:
         if not (hasattr(error, "format_message") and hasattr(error, "exit_code")):
             raise
         if type(error).__name__ == "NoArgsIsHelpError":
-            error.show()
+            cast(Any, error).show()
             sys.exit(0)
         typer.secho(f"error: {error.format_message()}", err=True, fg=typer.colors.RED)
         sys.exit(error.exit_code)

@@ -5,10 +5,18 @@ from __future__ import annotations
 
 from collections.abc import Hashable
 from types import TracebackType
-from typing import TYPE_CHECKING, Self
+from typing import TYPE_CHECKING, Any, Self
 
 from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+from rich.progress import (
+    BarColumn,
+    MofNCompleteColumn,
+    Progress,
+    TaskID,
+    TextColumn,
+    TimeElapsedColumn,
+    TimeRemainingColumn,
+)
 from rich.table import Table
 
 if TYPE_CHECKING:
@@ -56,8 +64,9 @@ class Bars:
         self.finished: int | None = None
         self.total: int | None = None
 
-    def add(self, description: str, total: float | None = None) -> int:
-        return int(self.bars.add_task(description, total=total, **dict.fromkeys(self.notes, "")))
+    def add(self, description: str, total: float | None = None) -> TaskID:
+        notes: dict[str, Any] = dict.fromkeys(self.notes, "")
+        return self.bars.add_task(description, total=total, **notes)
 
     def __enter__(self) -> Self:
         self.bars.__enter__()
@@ -97,7 +106,7 @@ class DisruptionBars(Bars):
     def __init__(self) -> None:
         super().__init__()
         self.overall = self.add("disruptor runs")
-        self.runs: dict[Hashable, int] = {}
+        self.runs: dict[Hashable, TaskID] = {}
 
     def __call__(self, progress: RunsDone) -> None:
         self.finished, self.total, last = progress.finished, progress.total, progress.last

@@ -105,7 +105,7 @@ def options(group: str, spec: Fields) -> list[Option]:
         name = spec.rename.get(field.name, field.name)
         flag = "--" + name.replace("_", "-")
         default = ",".join(map(str, field.default)) if is_tuple else field.default
-        annotation = typing.Annotated[kind, typer.Option(flag, help=field.metadata["help"])]
+        annotation = typing.Annotated[kind, typer.Option(flag, help=field.metadata["help"])]  # type: ignore[valid-type]
         parameter = inspect.Parameter(name, inspect.Parameter.KEYWORD_ONLY, default=default, annotation=annotation)
         built.append(Option(group, field.name, flag, is_tuple, parameter))
     return built

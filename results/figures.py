@@ -48,7 +48,7 @@ TRAINING_COLUMNS = ["env", "checkpoint", "normal_algo", "adversary_algo", "episo
                     "reward_adversary_team"]
 
 # Small type for a 3.3 in column: 7 pt text is about a paper's footnote size once printed.
-RC: dict[str, Any] = {
+RC: dict[Any, Any] = {  # matplotlib types rcParams keys as literals
     "font.size": 7,
     "axes.titlesize": 7.5,
     "axes.labelsize": 7,

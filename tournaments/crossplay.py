@@ -75,7 +75,7 @@ def play_cell(key: dict[str, Any], normal: Checkpoint, adversary: Checkpoint) ->
     return {"config": returns.config, "normal_reward": returns.normal, "adversary_reward": returns.adversary}
 
 
-def cell_jobs(cells: Iterable[Cell], settings: EvaluationSettings, cache: str | Path) -> list[Job]:
+def cell_jobs(cells: Iterable[Cell], settings: EvaluationSettings, cache: str | Path) -> list[Job[CellId]]:
     function = cached(play_cell, cache, ignore=["normal", "adversary"])
     return [Job(cell.id, function, {"key": cell_key(cell, settings), "normal": cell.normal.checkpoint,
                                     "adversary": cell.adversary.checkpoint}) for cell in cells]

@@ -21,7 +21,7 @@ victim against every seed, as cached jobs, and the tables, checkpoints and run.j
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Hashable, Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -217,7 +217,7 @@ class RunId(NamedTuple):
 
 
 def disruptor_jobs(victims: list[Member], seeds: Sequence[int], settings: DisruptSettings, cache: str | Path,
-                   progress: Callable[[RunId], Any] | None = None) -> list[Job]:
+                   progress: Callable[[RunId], Any] | None = None) -> list[Job[RunId]]:
     """One job per victim and disruptor seed; `progress(run id)` gives each job its progress callback."""
     function = cached(train_disruptor, cache, ignore=["victim", "progress"])
     jobs = []
@@ -330,9 +330,9 @@ def run(victim: str, paths: Sequence[str | Path], seeds: Sequence[int], settings
     by_label = {m.label: m for m in victims}
     started = time.perf_counter()
 
-    def relay(run_id: Hashable, update: dict[str, Any]) -> None:
-        assert isinstance(run_id, RunId) and run_progress is not None
-        run_progress(RunUpdate(run_id, by_label[run_id.victim].algorithm("normal"), **update))
+    def relay(run_id: RunId, update: dict[str, Any]) -> None:
+        if run_progress is not None:
+            run_progress(RunUpdate(run_id, by_label[run_id.victim].algorithm("normal"), **update))
 
     results: dict[RunId, Any] = {}
     with ProgressWatch(relay) as watch:
@@ -341,7 +341,6 @@ def run(victim: str, paths: Sequence[str | Path], seeds: Sequence[int], settings
         if progress is not None:
             progress(done)
         for run_id, result, computed in run_jobs(jobs, execution):
-            assert isinstance(run_id, RunId)
             results[run_id] = result
             done = RunsDone(done.finished + 1, done.total, done.cached + (not computed), run_id,
                             float(result["final"]["normal_reward"].mean()))

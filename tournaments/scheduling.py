@@ -18,7 +18,7 @@ from collections.abc import Callable, Hashable, Iterator, Sequence
 from contextlib import ExitStack
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Generic, TypeVar
 
 from joblib import Parallel, delayed, parallel_config
 
@@ -27,6 +27,7 @@ from arena.settings import setting
 from tournaments.caching import DEFAULT_CACHE
 
 BACKENDS = ("loky", "dask")
+Id = TypeVar("Id", bound=Hashable)  # what the caller knows a job as (CellId, RunId)
 
 
 @dataclass(frozen=True)
@@ -51,10 +52,10 @@ class Execution:
 
 
 @dataclass(frozen=True)
-class Job:
+class Job(Generic[Id]):
     """One call of a cached function: `function(**kwargs)`, known to the caller as `id`."""
 
-    id: Hashable
+    id: Id
     function: Any  # a joblib MemorizedFunc
     kwargs: dict[str, Any] = field(default_factory=dict)
 
@@ -85,11 +86,11 @@ def check_backend(backend: str, scheduler: str | None, jobs: int) -> None:
         raise ValueError(f"--jobs must be at least 1, got {jobs}")
 
 
-def run_jobs(jobs: Sequence[Job], execution: Execution) -> Iterator[tuple[Hashable, Any, bool]]:
+def run_jobs(jobs: Sequence[Job[Id]], execution: Execution) -> Iterator[tuple[Id, Any, bool]]:
     """Yield (job id, result, whether it was computed now) for every job: cached ones first, the others as
     they finish, in any order. `execution.force` recomputes (and re-stores) every job."""
     force, backend, scheduler, n_jobs = execution.force, execution.backend, execution.scheduler, execution.n_jobs
-    pending: list[tuple[Job, bool]] = []  # (job, whether to overwrite its cache entry)
+    pending: list[tuple[Job[Id], bool]] = []  # (job, whether to overwrite its cache entry)
     for job in jobs:
         if force or not job.is_cached():
             pending.append((job, force))
@@ -140,18 +141,18 @@ class ProgressFile:
             return None
 
 
-class ProgressWatch:
+class ProgressWatch(Generic[Id]):
     """Progress from jobs in other processes: `callback(job id)` gives each job a ProgressFile, and while the
     watch is open a thread reads them every `interval` seconds and calls `report(job id, update)` with each
     update it has not reported yet."""
 
-    def __init__(self, report: Callable[[Hashable, dict[str, Any]], None], interval: float = 0.5) -> None:
+    def __init__(self, report: Callable[[Id, dict[str, Any]], None], interval: float = 0.5) -> None:
         self.report, self.interval = report, interval
-        self.files: dict[Hashable, ProgressFile] = {}
-        self.seen: dict[Hashable, dict[str, Any]] = {}
+        self.files: dict[Id, ProgressFile] = {}
+        self.seen: dict[Id, dict[str, Any]] = {}
         self.stop = threading.Event()
 
-    def __enter__(self) -> ProgressWatch:
+    def __enter__(self) -> ProgressWatch[Id]:
         self.folder = tempfile.TemporaryDirectory(prefix="arena-progress-")
         self.thread = threading.Thread(target=self._poll, daemon=True)
         self.thread.start()
@@ -162,7 +163,7 @@ class ProgressWatch:
         self.thread.join()
         self.folder.cleanup()
 
-    def callback(self, job_id: Hashable) -> ProgressFile:
+    def callback(self, job_id: Id) -> ProgressFile:
         self.files[job_id] = ProgressFile(Path(self.folder.name) / f"{len(self.files)}.json")
         return self.files[job_id]
 

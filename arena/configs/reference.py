@@ -28,7 +28,7 @@ def _identity_index(items: list[Any], target: Any) -> int:
     return next(i for i, item in enumerate(items) if item is target)
 
 
-def read_world(env: Any, name: str) -> dict[str, np.ndarray]:
+def read_world(env: Any, name: str) -> dict[str, np.ndarray | np.int64]:
     """The configuration fields of the world an mpe2 env holds now."""
     spec = get(name)
     world = env.unwrapped.world

@@ -11,7 +11,8 @@ resets together; stepping an ended batch is an error.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, NamedTuple
+from collections.abc import Mapping
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 import torch
@@ -104,8 +105,9 @@ class BatchedEnv:
 
     def sample_state(self, n: int) -> WorldState:
         """Fresh start states with mpe2's distribution: goal, key, agents in [-1, 1]^2, landmarks in [-r, r]^2."""
-        spec, g, kw = self.spec, self.generator, {"dtype": self.dtype, "device": self.device}
-        index = {"dtype": torch.int64, "device": self.device}
+        spec, g = self.spec, self.generator
+        kw: dict[str, Any] = {"dtype": self.dtype, "device": self.device}
+        index: dict[str, Any] = {"dtype": torch.int64, "device": self.device}
         goal = (torch.randint(spec.num_landmarks, (n,), generator=g, **index) if spec.has_goal
                 else torch.full((n,), -1, **index))
         key = (torch.randint(spec.num_landmarks, (n,), generator=g, **index) if spec.has_key
@@ -215,7 +217,7 @@ class BatchedEnv:
         if action.device != self.device:
             raise ValueError(f"{what} is on {action.device}, expected {self.device}")
 
-    def team_reward(self, rewards: dict[str, Tensor]) -> Tensor:
+    def team_reward(self, rewards: Mapping[str, Tensor]) -> Tensor:
         """The normal team's reward (B,): the mean over its members (who all get the same reward anyway)."""
         return torch.stack([rewards[agent] for agent in self.normal_team]).mean(0)
 

@@ -57,7 +57,7 @@ class PettingZooView(ParallelEnv):
         truncated = bool(step.truncated[0])
         terminations = dict.fromkeys(self.agents, False)
         truncations = dict.fromkeys(self.agents, truncated)
-        infos = {agent: {} for agent in self.agents}
+        infos: dict[str, dict[str, Any]] = {agent: {} for agent in self.agents}
         if truncated:
             self.agents = []
         return obs, rewards, terminations, truncations, infos
