@@ -54,9 +54,3 @@ def test_console_script_is_installed() -> None:
     completed = subprocess.run(["arena", "--help"], capture_output=True, text=True, timeout=120)
     assert completed.returncode == 0 and "configs" in completed.stdout
 
-
-def test_importing_the_engine_stays_light() -> None:
-    heavy = ("mpe2", "pygame", "pettingzoo", "matplotlib", "pandas", "typer")
-    code = f"import sys, arena.envs, arena.configs; print([m for m in {heavy!r} if m in sys.modules])"
-    completed = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
-    assert completed.stdout.strip() == "[]", completed.stdout + completed.stderr

@@ -1,0 +1,51 @@
+"""The import graph is a DAG of layers: arena (physics, scenarios, configs, envs, files, settings) < agents <
+tournaments < results. Only the command line (arena/cli.py and its display, arena/display.py) reaches upward,
+and it imports inside each command, so that importing the engine or the CLI module stays light."""
+
+from __future__ import annotations
+
+import ast
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+LAYERS = ["arena", "agents", "tournaments", "results"]
+COMMAND_LINE = {Path("arena/cli.py"), Path("arena/display.py")}
+
+
+def imported_packages(path: Path) -> set[str]:
+    """The first-party packages a module imports anywhere in it (top level, functions, TYPE_CHECKING)."""
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            found |= {alias.name.split(".")[0] for alias in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            found.add(node.module.split(".")[0])
+    return found & set(LAYERS)
+
+
+@pytest.mark.parametrize("package", LAYERS)
+def test_no_module_imports_a_layer_above_its_own(package) -> None:
+    allowed = set(LAYERS[: LAYERS.index(package) + 1])
+    wrong = {str(path.relative_to(ROOT)): sorted(imported_packages(path) - allowed)
+             for path in sorted((ROOT / package).rglob("*.py")) if path.relative_to(ROOT) not in COMMAND_LINE}
+    assert not {module: above for module, above in wrong.items() if above}
+
+
+def loaded_after(statement: str, modules: tuple[str, ...]) -> list[str]:
+    code = f"import sys; {statement}; print([m for m in {modules!r} if m in sys.modules])"
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert done.returncode == 0, done.stderr
+    return ast.literal_eval(done.stdout.strip())
+
+
+def test_the_engine_loads_no_learner_tournament_report_or_plotting() -> None:
+    heavy = ("agents", "tournaments", "results", "matplotlib", "pandas", "typer", "mpe2", "pettingzoo")
+    assert loaded_after("import arena.envs, arena.configs, arena.files", heavy) == []
+
+
+def test_the_command_line_module_imports_its_commands_lazily() -> None:
+    assert loaded_after("import arena.cli", ("agents", "tournaments", "results", "torch", "matplotlib")) == []
