@@ -131,9 +131,9 @@ class CommandWithSettings:
 
     @functools.cached_property
     def __signature__(self) -> inspect.Signature:
-        own = inspect.signature(self.command, eval_str=True)
-        kept = [p for name, p in own.parameters.items() if name not in self.groups]
-        return own.replace(parameters=[*kept, *(option.parameter for option in self.options)])
+        written = inspect.signature(self.command, eval_str=True)
+        kept = [p for name, p in written.parameters.items() if name not in self.groups]
+        return written.replace(parameters=[*kept, *(option.parameter for option in self.options)])
 
     @property
     def __annotations__(self) -> dict[str, Any]:  # type: ignore[override]

@@ -43,6 +43,11 @@ SPEC = ScenarioSpec(
 )
 
 
+AGENTS = len(SPEC.agents)  # 4: the predators, then the prey
+PREY_ROW = SPEC.agents.index(PREY)  # 3: the prey's row in state arrays
+PREDATOR_ROWS = len(PREDATORS)  # 3: the predators are rows 0 to 2
+
+
 def boundary_penalty(x: Tensor) -> Tensor:
     """mpe2's `bound` on |coordinate|: 0 below 0.9, linear to 1 below 1.0, then min(exp(2x - 2), 10)."""
     outside = torch.clamp(torch.exp(2 * x - 2), max=10.0)
@@ -51,19 +56,20 @@ def boundary_penalty(x: Tensor) -> Tensor:
 
 class PredatorPreyRules(Rules):
     spec = SPEC
-    catch_dist = SPEC.bodies.agent_size[0] + SPEC.bodies.agent_size[3]
+    catch_dist = SPEC.bodies.agent_size[0] + SPEC.bodies.agent_size[PREY_ROW]
 
     def observe(self, state: WorldState) -> tuple[Tensor, ...]:
         pos, vel = state.agent_pos, state.agent_vel
         batch = pos.shape[-1]
-        obstacles = (state.landmark_pos[None] - pos[:, None]).reshape(4, 4, batch)
-        others = relative_to_others(pos).reshape(4, 6, batch)
-        prey_vel = vel[3:4].expand(4, -1, -1)  # the prey's own row is cut off below
+        obstacles = (state.landmark_pos[None] - pos[:, None]).reshape(AGENTS, 2 * SPEC.num_landmarks, batch)
+        others = relative_to_others(pos).reshape(AGENTS, 2 * (AGENTS - 1), batch)
+        prey_vel = vel[PREY_ROW:PREY_ROW + 1].expand(AGENTS, -1, -1)  # the prey's own row is cut off below
         obs = torch.cat((vel, pos, obstacles, others, prey_vel), 1)
         return tuple(obs[i, :dim] for i, dim in enumerate(SPEC.obs_dims))
 
     def reward(self, state: WorldState) -> Tensor:
         pos = state.agent_pos
-        caught = (distance(pos[:3], pos[3:4]) < self.catch_dist).sum(0).to(pos.dtype)
-        prey = -CATCH_REWARD * caught - boundary_penalty(pos[3].abs()).sum(0)
-        return torch.cat(((CATCH_REWARD * caught).expand(3, -1), prey[None]), 0)
+        prey_pos = pos[PREY_ROW:PREY_ROW + 1]
+        caught = (distance(pos[:PREDATOR_ROWS], prey_pos) < self.catch_dist).sum(0).to(pos.dtype)
+        prey = -CATCH_REWARD * caught - boundary_penalty(prey_pos[0].abs()).sum(0)
+        return torch.cat(((CATCH_REWARD * caught).expand(PREDATOR_ROWS, -1), prey[None]), 0)
