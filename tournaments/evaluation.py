@@ -26,7 +26,7 @@ import torch
 from torch import Tensor
 
 from agents.sampling import softmax
-from arena.configs import SET_SIZE, load
+from arena.configs import SET_SIZE, ConfigSet, load
 from arena.devices import check_device, device_setting
 from arena.envs import MAX_CYCLES, make
 from arena.profiles import get_profile, profile_setting
@@ -95,10 +95,14 @@ class EpisodeReturns:
     adversary: np.ndarray  # (C,) the adversary team's return, likewise
 
 
-def evaluate(scenario: str, normal: Team, adversary: Team, settings: EvaluationSettings) -> EpisodeReturns:
-    """Play `normal` against `adversary` on the first `settings.count` configurations of the fixed set."""
+def evaluate(scenario: str, normal: Team, adversary: Team, settings: EvaluationSettings,
+             configs: ConfigSet | None = None) -> EpisodeReturns:
+    """Play `normal` against `adversary` on the first `settings.count` configurations of the fixed set, or of
+    `configs` (another set drawn the same way, e.g. the zoo's held-out alpha-selection set)."""
     spec = get(scenario)
-    configs = load(spec.name)
+    configs = load(spec.name) if configs is None else configs
+    if settings.count > len(configs):
+        raise ValueError(f"{spec.name}: {settings.count} configurations asked for, the set has {len(configs)}")
     dtype = getattr(torch, settings.dtype)
     device = torch.device(settings.device)
     if sorted(normal.agents) != sorted(spec.normal_team) or sorted(adversary.agents) != sorted(spec.adversary_team):

@@ -63,14 +63,14 @@ class Job(Generic[Id]):
         return bool(self.function.check_call_in_cache(**self.kwargs))
 
 
-def _execute(index: int, function: Any, kwargs: dict[str, Any], force: bool,
-             threads: int | None) -> tuple[int, Any]:
-    """In a worker: the job's result, tagged with its index because results come back unordered."""
+def _execute(index: int, function: Callable[..., Any], args: Sequence[Any], threads: int | None
+             ) -> tuple[int, Any]:
+    """In a worker: the call's result, tagged with its index because results come back unordered."""
     if threads is not None:
         import torch
 
         torch.set_num_threads(threads)
-    return index, function.call(**kwargs)[0] if force else function(**kwargs)
+    return index, function(*args)
 
 
 def check_backend(backend: str, scheduler: str | None, jobs: int) -> None:
@@ -89,7 +89,7 @@ def check_backend(backend: str, scheduler: str | None, jobs: int) -> None:
 def run_jobs(jobs: Sequence[Job[Id]], execution: Execution) -> Iterator[tuple[Id, Any, bool]]:
     """Yield (job id, result, whether it was computed now) for every job: cached ones first, the others as
     they finish, in any order. `execution.force` recomputes (and re-stores) every job."""
-    force, backend, scheduler, n_jobs = execution.force, execution.backend, execution.scheduler, execution.n_jobs
+    force = execution.force
     pending: list[tuple[Job[Id], bool]] = []  # (job, whether to overwrite its cache entry)
     for job in jobs:
         if force or not job.is_cached():
@@ -103,25 +103,36 @@ def run_jobs(jobs: Sequence[Job[Id]], execution: Execution) -> Iterator[tuple[Id
             pending.append((job, True))
             continue
         yield job.id, result, False
-    if not pending:
+    calls = [(_cached_call, (job.function, job.kwargs, overwrite)) for job, overwrite in pending]
+    for i, result in run_calls(calls, execution):
+        yield pending[i][0].id, result, True
+
+
+def _cached_call(function: Any, kwargs: dict[str, Any], overwrite: bool) -> Any:
+    return function.call(**kwargs)[0] if overwrite else function(**kwargs)
+
+
+def run_calls(calls: Sequence[tuple[Callable[..., Any], Sequence[Any]]], execution: Execution
+              ) -> Iterator[tuple[int, Any]]:
+    """Run `function(*args)` for every call on the execution's backend; yield (index in `calls`, result) as each
+    finishes. Local processes get an equal share of the cores each; dask workers limit their own threads."""
+    if not calls:
         return
     with ExitStack() as stack:
-        if backend == "dask":
+        if execution.backend == "dask":
             from distributed import Client
 
             try:
-                stack.enter_context(Client(scheduler, timeout="10s"))
+                stack.enter_context(Client(execution.scheduler, timeout="10s"))
             except OSError as error:
-                raise ConnectionError(f"cannot reach the dask scheduler at {scheduler}: {error}") from None
+                raise ConnectionError(f"cannot reach the dask scheduler at {execution.scheduler}: {error}") from None
             stack.enter_context(parallel_config(backend="dask", wait_for_workers_timeout=60))
             n_jobs, threads = -1, None  # dask's workers limit their own threads (OMP_NUM_THREADS=1)
         else:
-            n_jobs = min(n_jobs, len(pending))
+            n_jobs = min(execution.n_jobs, len(calls))
             threads = max(1, (os.cpu_count() or 1) // n_jobs) if n_jobs > 1 else None
-        calls = (delayed(_execute)(i, job.function, job.kwargs, overwrite, threads)
-                 for i, (job, overwrite) in enumerate(pending))
-        for i, result in Parallel(n_jobs=n_jobs, return_as="generator_unordered")(calls):
-            yield pending[i][0].id, result, True
+        tasks = (delayed(_execute)(i, function, args, threads) for i, (function, args) in enumerate(calls))
+        yield from Parallel(n_jobs=n_jobs, return_as="generator_unordered")(tasks)
 
 
 class ProgressFile:

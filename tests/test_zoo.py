@@ -1,0 +1,134 @@
+"""The model zoo: the shipped manifest verifies, tampering is caught, the plan and the alpha-selection rule, and a
+small build end to end (skip finished members, pick up an already trained one, choose alpha, train M3DDPG)."""
+
+from __future__ import annotations
+
+import csv
+import shutil
+from dataclasses import replace
+
+import pandas as pd
+import pytest
+
+from agents.learner import Hyperparameters
+from agents.model_zoo import ZOO_DIR, ZooError, add_member, member_dir, read_manifest, verify, write_manifest
+from agents.training import TrainConfig, train
+from tournaments.scheduling import Execution
+from tournaments.zoo_training import (
+    ALPHA_GRID,
+    MemberPlan,
+    ZooPlan,
+    build,
+    first_stage,
+    second_stage,
+    select_alpha,
+    selections,
+)
+
+QUICK = Hyperparameters(batch_size=32, buffer_size=2_000, learning_starts=200)
+
+
+def test_the_shipped_zoo_verifies() -> None:
+    assert verify(ZOO_DIR) == []
+    chosen = selections(ZOO_DIR)
+    for entry in read_manifest(ZOO_DIR):  # every M3DDPG member uses its scenario's selected alpha
+        if entry.algo == "m3ddpg" and entry.purpose == "zoo":
+            assert entry.alpha == chosen[entry.env]["alpha"]
+        assert entry.episodes == 60_000 and entry.profile == "mpe2"
+
+
+def small_run(tmp_path, name: str = "run", algo: str = "maddpg"):
+    config = TrainConfig("keep-away", normal_algo=algo, adversary_algo=algo, episodes=40, num_envs=20, hp=QUICK)
+    return train(config, tmp_path / name)
+
+
+def test_members_are_listed_and_tampering_is_caught(tmp_path) -> None:
+    zoo = tmp_path / "zoo"
+    entry = add_member(small_run(tmp_path), "keep-away/maddpg/seed-0", "zoo", "arena train ...", zoo)
+    assert read_manifest(zoo) == [entry] and verify(zoo) == []
+    assert sorted(p.name for p in member_dir(zoo, entry.path).iterdir()) == ["curve.csv", "meta.json",
+                                                                              "weights.safetensors"]
+    assert (entry.env, entry.algo, entry.seed, entry.alpha, entry.episodes) == ("keep-away", "maddpg", 0, None, 40)
+
+    write_manifest([replace(entry, seed=3)], zoo)  # a row that disagrees with meta.json
+    assert any("seed disagree" in problem for problem in verify(zoo))
+    write_manifest([replace(entry, sha256="0" * 64)], zoo)
+    assert any("sha256" in problem for problem in verify(zoo))
+    write_manifest([entry], zoo)
+    weights = member_dir(zoo, entry.path) / "weights.safetensors"
+    weights.write_bytes(weights.read_bytes()[:-4] + b"oops")
+    assert any("corrupt" in problem for problem in verify(zoo))
+
+
+def test_manifest_paths_cannot_leave_the_zoo(tmp_path) -> None:
+    zoo = tmp_path / "zoo"
+    entry = add_member(small_run(tmp_path), "keep-away/maddpg/seed-0", "zoo", "arena train ...", zoo)
+    for bad in ("../outside", "/etc", "keep-away/../../x", ""):
+        with pytest.raises(ZooError, match="plain relative path"):
+            member_dir(zoo, bad)
+    shutil.copytree(member_dir(zoo, entry.path), tmp_path / "elsewhere")
+    (zoo / "linked").symlink_to(tmp_path / "elsewhere")
+    write_manifest([entry, replace(entry, path="linked")], zoo)
+    assert any("symlink" in problem for problem in verify(zoo))
+    write_manifest([entry], zoo)
+    shutil.copytree(member_dir(zoo, entry.path), zoo / "keep-away" / "maddpg" / "seed-9")
+    assert any("does not list" in problem for problem in verify(zoo))  # an orphan checkpoint
+    with (zoo / "manifest.csv").open("a") as handle:
+        handle.write("keep-away,td3,0,,40,mpe2,zoo,x,y,z,1.0,m\n")
+    assert any("unknown" in problem for problem in verify(zoo))
+
+
+def test_the_plan() -> None:
+    plan = ZooPlan()
+    first = first_stage(plan)
+    assert [m.algo for m in first[:12]] == ["maddpg"] * 12  # MADDPG first: the selection scores against it
+    assert len(first) == 12 + 4 * 3 * 2 + 12  # MADDPG, selection (3 alphas x 2 seeds), DDPG
+    assert {m.alpha for m in first if m.purpose == "alpha-selection"} == set(ALPHA_GRID) == {0.1, 0.01, 0.001}
+    assert not {m.seed for m in first if m.purpose == "alpha-selection"} & set(plan.seeds)
+    assert len(second_stage(plan, {"keep-away": 0.01})) == 3
+    member = MemberPlan("keep-away", "m3ddpg", 1, 0.01, "zoo")
+    assert member.command(plan) == ("arena train --env keep-away --algo m3ddpg --alpha 0.01 --seed 1 "
+                                    "--episodes 60000 --num-envs 100 --profile mpe2")
+    assert member.config(plan).hp.alpha == 0.01 and member.config(plan).episodes == 60_000
+    with pytest.raises(ValueError, match="selection seeds"):
+        ZooPlan(selection_seeds=(0,))
+    with pytest.raises(ValueError, match="held-out"):
+        ZooPlan(selection_first_config=100)
+
+
+def test_the_selection_rule() -> None:
+    """Score = normal return as the normal team minus the MADDPG normal team's return against it; highest wins;
+    a tie goes to the smaller alpha."""
+    rows = []
+    table = {0.1: (-5.0, -4.0), 0.01: (-3.0, -6.0), 0.001: (-4.0, -7.0)}  # (as normal, against it)
+    for alpha, (as_normal, against) in table.items():
+        for seed in (100, 101):
+            rows += [{"alpha": alpha, "selection_seed": seed, "maddpg_seed": 0, "m3ddpg_role": "normal",
+                      "normal_return": as_normal + seed - 100},
+                     {"alpha": alpha, "selection_seed": seed, "maddpg_seed": 0, "m3ddpg_role": "adversary",
+                      "normal_return": against}]
+    chosen, scores = select_alpha(pd.DataFrame(rows))
+    assert scores == {0.1: -0.5, 0.01: 3.5, 0.001: 3.5} and chosen == 0.001
+
+
+def test_a_small_build_end_to_end(tmp_path) -> None:
+    zoo, work = tmp_path / "zoo", tmp_path / "work"
+    plan = ZooPlan(scenarios=("keep-away",), seeds=(0,), alpha_grid=(0.1, 0.01), selection_seeds=(5,),
+                   selection_configs=16, episodes=40, num_envs=20)
+    ddpg = MemberPlan("keep-away", "ddpg", 0, None, "zoo")
+    train(ddpg.config(plan), work / ddpg.path)  # trained before, as an interrupted build would leave it
+    events = []
+    entries = build(plan, Execution(jobs=1), zoo, work, events.append)
+    assert sorted((e.purpose, e.algo, e.alpha) for e in entries) == [
+        ("alpha-selection", "m3ddpg", 0.01), ("alpha-selection", "m3ddpg", 0.1), ("zoo", "ddpg", None),
+        ("zoo", "m3ddpg", selections(zoo)["keep-away"]["alpha"]), ("zoo", "maddpg", None)]
+    assert verify(zoo) == []
+    assert [e.kind for e in events].count("alpha") == 1 and events[-1].done == events[-1].total == 5
+    with (zoo / "alpha_selection.csv").open() as handle:
+        rows = list(csv.DictReader(handle))
+    assert len(rows) == 2 * 1 * 2  # two selection runs x one MADDPG member x two roles
+    stamps = {e.path: (zoo / e.path / "weights.safetensors").stat().st_mtime_ns for e in entries}
+    assert build(plan, Execution(jobs=1), zoo, work) == entries  # nothing left to train
+    assert stamps == {e.path: (zoo / e.path / "weights.safetensors").stat().st_mtime_ns for e in entries}
+    with pytest.raises(ValueError, match="another plan"):
+        build(replace(plan, seeds=(1,)), Execution(jobs=1), zoo, work)

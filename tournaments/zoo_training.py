@@ -1,0 +1,258 @@
+"""Regenerating the model zoo from its plan: every member trained, M3DDPG's alpha chosen by a rule fixed in advance.
+
+The plan (`ZooPlan`) is scenarios x algorithms x seeds at the paper's budget, plus the alpha-selection runs. It
+runs in two stages:
+
+1. MADDPG and DDPG members, and the selection runs: M3DDPG on both sides for every alpha of the paper's grid
+   {0.1, 0.01, 0.001}, with selection seeds that are not the zoo's;
+2. once a scenario's MADDPG members and selection runs are all in the zoo, its alpha is chosen (`select_alpha`),
+   and its M3DDPG members are trained with that alpha.
+
+The selection rule (`select_alpha`, written down before any selection run finished): each selection run plays
+against every MADDPG zoo member of its scenario, in both roles, on held-out configurations drawn exactly like
+the fixed 2500 (mpe2's `reset(seed=s)`) but from seeds that the fixed sets never use (10,000 onwards), with
+Gumbel-noise seed 1 (the tournaments use 0). A run's score is its normal team's mean return against the MADDPG
+adversaries minus the MADDPG normal teams' mean return against its adversary: both in the normal team's reward,
+so the score is Figure 2's gap (Minimax vs MA minus MA vs Minimax) measured on data Figure 2 never sees. An
+alpha's score is the mean over its selection runs; the highest wins, a tie going to the smaller alpha.
+
+A member trains in the work folder (`runs/zoo/<member path>`), resuming from its training state if it was
+interrupted, and is copied into the zoo (actors, metadata and curve: `agents.model_zoo.add_member`) the moment
+it finishes, so every finished member survives a stop. Members run in parallel on the tournaments' backends.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from agents.checkpoint import load_checkpoint
+from agents.learner import Hyperparameters
+from agents.model_zoo import ZOO_DIR, Entry, add_member, member_dir, read_manifest
+from agents.policy import TeamPolicy
+from agents.training import STATE_META, TrainConfig, train
+from arena.configs import ConfigSet
+from arena.files import atomic_write_bytes, write_csv
+from arena.scenarios import NAMES
+from arena.settings import setting
+from tournaments.evaluation import EvaluationSettings, evaluate
+from tournaments.scheduling import Execution, run_calls
+
+PLAN = "plan.json"
+SELECTION_SCORES = "alpha_selection.csv"  # one row per selection run, opponent and role
+SELECTION = "alpha_selection.json"  # per scenario: the chosen alpha, every alpha's score, the held-out set
+ALPHA_GRID = (0.1, 0.01, 0.001)  # the paper's grid (section 5)
+
+
+@dataclass(frozen=True)
+class ZooPlan:
+    """What `arena zoo train` trains. The defaults are the shipped zoo's plan."""
+
+    scenarios: tuple[str, ...] = setting(NAMES, "Scenarios, comma-separated.")
+    algorithms: tuple[str, ...] = setting(("maddpg", "ddpg", "m3ddpg"), "Algorithms (each on both sides).")
+    seeds: tuple[int, ...] = setting((0, 1, 2), "Seeds of every zoo member.")
+    alpha_grid: tuple[float, ...] = setting(ALPHA_GRID, "M3DDPG's alpha candidates (the paper's grid).")
+    selection_seeds: tuple[int, ...] = setting((100, 101), "Seeds of the alpha-selection runs (not the zoo's).")
+    selection_configs: int = setting(500, "Held-out configurations that score the selection runs.")
+    selection_first_config: int = setting(10_000, "mpe2 reset seed of the first held-out configuration (the fixed "
+                                                  "sets use 0-2499).")
+    selection_noise_seed: int = setting(1, "Gumbel-noise seed of the selection scoring.")
+    episodes: int = setting(60_000, "Training episodes of every member (the paper's budget).")
+    num_envs: int = setting(100, "Parallel worlds per member (arena train's default).")
+    profile: str = setting("mpe2", "World of training and selection: mpe2 or mpe-2018.")
+
+    def __post_init__(self) -> None:
+        unknown = sorted(set(self.scenarios) - set(NAMES))
+        if unknown:
+            raise ValueError(f"unknown scenario {unknown[0]!r}; choose from {', '.join(NAMES)}")
+        if "m3ddpg" in self.algorithms and ("maddpg" not in self.algorithms or not self.alpha_grid
+                                            or not self.selection_seeds):
+            raise ValueError("m3ddpg members need maddpg members, an alpha grid and selection seeds to choose alpha")
+        if set(self.seeds) & set(self.selection_seeds):
+            raise ValueError("selection seeds must differ from the zoo's seeds")
+        if self.selection_first_config < 2500:
+            raise ValueError("held-out configurations must come from mpe2 seeds the fixed sets do not use (>= 2500)")
+        TrainConfig(self.scenarios[0], episodes=self.episodes, num_envs=self.num_envs, profile=self.profile)
+
+    def as_dict(self) -> dict[str, object]:
+        return {key: list(value) if isinstance(value, tuple) else value for key, value in asdict(self).items()}
+
+
+@dataclass(frozen=True)
+class MemberPlan:
+    """One member to train: its zoo path, purpose and `arena train` settings."""
+
+    scenario: str
+    algo: str
+    seed: int
+    alpha: float | None
+    purpose: str
+
+    @property
+    def path(self) -> str:
+        if self.purpose == "alpha-selection":
+            return f"alpha-selection/{self.scenario}/alpha-{self.alpha:g}/seed-{self.seed}"
+        return f"{self.scenario}/{self.algo}/seed-{self.seed}"
+
+    def config(self, plan: ZooPlan) -> TrainConfig:
+        hp = Hyperparameters() if self.alpha is None else replace(Hyperparameters(), alpha=self.alpha)
+        return TrainConfig(self.scenario, normal_algo=self.algo, adversary_algo=self.algo, seed=self.seed,
+                           episodes=plan.episodes, num_envs=plan.num_envs, profile=plan.profile, hp=hp)
+
+    def command(self, plan: ZooPlan) -> str:
+        """The `arena train` command that trains this member alone, bit for bit."""
+        alpha = "" if self.alpha is None else f" --alpha {self.alpha:g}"
+        return (f"arena train --env {self.scenario} --algo {self.algo}{alpha} --seed {self.seed} "
+                f"--episodes {plan.episodes} --num-envs {plan.num_envs} --profile {plan.profile}")
+
+
+def first_stage(plan: ZooPlan) -> list[MemberPlan]:
+    """MADDPG and DDPG members and the selection runs, MADDPG first (the selection needs them)."""
+    members = [MemberPlan(s, algo, seed, None, "zoo") for algo in ("maddpg",) if algo in plan.algorithms
+               for s in plan.scenarios for seed in plan.seeds]
+    if "m3ddpg" in plan.algorithms:
+        members += [MemberPlan(s, "m3ddpg", seed, alpha, "alpha-selection") for s in plan.scenarios
+                    for alpha in plan.alpha_grid for seed in plan.selection_seeds]
+    members += [MemberPlan(s, algo, seed, None, "zoo") for algo in plan.algorithms if algo not in ("maddpg", "m3ddpg")
+                for s in plan.scenarios for seed in plan.seeds]
+    return members
+
+
+def second_stage(plan: ZooPlan, chosen: dict[str, float]) -> list[MemberPlan]:
+    """The M3DDPG members of every scenario whose alpha has been chosen."""
+    if "m3ddpg" not in plan.algorithms:
+        return []
+    return [MemberPlan(s, "m3ddpg", seed, chosen[s], "zoo") for s in plan.scenarios if s in chosen
+            for seed in plan.seeds]
+
+
+def train_member(config: TrainConfig, work: Path) -> Path:
+    """A worker's job: train (or finish) one member in its work folder."""
+    return train(config, work, resume=(work / STATE_META).exists())
+
+
+# ---- alpha selection -------------------------------------------------------------------------------------
+
+
+def heldout_configs(scenario: str, plan: ZooPlan) -> ConfigSet:
+    from arena.configs.reference import generate
+
+    return generate(scenario, plan.selection_configs, start=plan.selection_first_config)
+
+
+def selection_rows(scenario: str, plan: ZooPlan, entries: Sequence[Entry], zoo: Path) -> pd.DataFrame:
+    """Every selection run of `scenario` against every MADDPG zoo member, in both roles, on the held-out set."""
+    configs = heldout_configs(scenario, plan)
+    settings = EvaluationSettings(count=len(configs), noise_seed=plan.selection_noise_seed, profile=plan.profile)
+    opponents = [e for e in entries if e.env == scenario and e.algo == "maddpg" and e.purpose == "zoo"]
+    runs = [e for e in entries if e.env == scenario and e.purpose == "alpha-selection"]
+    rows = []
+    for run in runs:
+        candidate = load_checkpoint(member_dir(zoo, run.path))
+        for opponent in opponents:
+            maddpg = load_checkpoint(member_dir(zoo, opponent.path))
+            for role, normal, adversary in (("normal", candidate, maddpg), ("adversary", maddpg, candidate)):
+                returns = evaluate(scenario, TeamPolicy(normal, "normal"), TeamPolicy(adversary, "adversary"),
+                                   settings, configs)
+                rows.append({"env": scenario, "alpha": run.alpha, "selection_seed": run.seed,
+                             "maddpg_seed": opponent.seed, "m3ddpg_role": role,
+                             "normal_return": float(np.mean(returns.normal)), "configs": len(configs),
+                             "m3ddpg_sha256": run.sha256, "maddpg_sha256": opponent.sha256})
+    return pd.DataFrame(rows)
+
+
+def select_alpha(rows: pd.DataFrame) -> tuple[float, dict[float, float]]:
+    """The rule of the module docstring: (chosen alpha, every alpha's score)."""
+    per_run = rows.pivot_table(index=["alpha", "selection_seed"], columns="m3ddpg_role", values="normal_return",
+                               aggfunc="mean")
+    scores = (per_run["normal"] - per_run["adversary"]).groupby(level="alpha").mean()
+    best = scores.max()
+    chosen = min(alpha for alpha, score in scores.items() if score == best)
+    return float(chosen), {float(alpha): float(score) for alpha, score in scores.items()}
+
+
+def selections(zoo: Path = ZOO_DIR) -> dict[str, dict[str, Any]]:
+    """The alpha chosen for each scenario so far, with the scores behind it."""
+    path = zoo / SELECTION
+    return json.loads(path.read_text()) if path.exists() else {}
+
+
+def run_selection(scenario: str, plan: ZooPlan, zoo: Path = ZOO_DIR) -> float:
+    """Score `scenario`'s selection runs, record the scores and the choice in the zoo, and return the alpha."""
+    rows = selection_rows(scenario, plan, read_manifest(zoo), zoo)
+    chosen, scores = select_alpha(rows)
+    path = zoo / SELECTION_SCORES
+    previous = pd.read_csv(path) if path.exists() else pd.DataFrame()
+    kept = previous[previous["env"] != scenario] if len(previous) else previous
+    write_csv(pd.concat([kept, rows], ignore_index=True), path)
+    record = {**selections(zoo), scenario: {
+        "alpha": chosen, "scores": {f"{alpha:g}": score for alpha, score in scores.items()},
+        "heldout": {"first_seed": plan.selection_first_config, "configs": plan.selection_configs,
+                    "sha256": heldout_configs(scenario, plan).sha256, "noise_seed": plan.selection_noise_seed}}}
+    atomic_write_bytes(zoo / SELECTION, (json.dumps(record, indent=2, sort_keys=True) + "\n").encode())
+    return chosen
+
+
+# ---- the build ---------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class BuildEvent:
+    """What `build` reports: a member added to the zoo, or a scenario's alpha chosen."""
+
+    kind: str  # "member" or "alpha"
+    scenario: str
+    detail: str
+    done: int
+    total: int
+
+
+def _train_all(members: Sequence[MemberPlan], plan: ZooPlan, work: Path, execution: Execution
+               ) -> Iterator[tuple[MemberPlan, Path]]:
+    calls = [(train_member, (m.config(plan), work / m.path)) for m in members]
+    for index, path in run_calls(calls, execution):
+        yield members[index], path
+
+
+def build(plan: ZooPlan, execution: Execution, zoo: Path = ZOO_DIR, work: Path = Path("runs/zoo"),
+          progress: Callable[[BuildEvent], None] | None = None) -> list[Entry]:
+    """Train what the zoo lacks of `plan` (skipping finished members, resuming interrupted ones) and return the
+    manifest. The plan in effect is written to the zoo; a zoo built from another plan is refused."""
+    plan_path = zoo / PLAN
+    if plan_path.exists() and json.loads(plan_path.read_text()) != plan.as_dict():
+        raise ValueError(f"{plan_path}: the zoo was built from another plan; pass the same settings, or build "
+                         "into another --zoo")
+    zoo.mkdir(parents=True, exist_ok=True)
+    atomic_write_bytes(plan_path, (json.dumps(plan.as_dict(), indent=2) + "\n").encode())
+    chosen = {s: float(v["alpha"]) for s, v in selections(zoo).items()}
+    done = {entry.path for entry in read_manifest(zoo)}
+    total = len(first_stage(plan)) + len(plan.scenarios) * len(plan.seeds) * ("m3ddpg" in plan.algorithms)
+    count = len(done)
+
+    def report(kind: str, scenario: str, detail: str) -> None:
+        if progress is not None:
+            progress(BuildEvent(kind, scenario, detail, count, total))
+
+    def add(members: Sequence[MemberPlan]) -> None:
+        nonlocal count
+        for member, path in _train_all([m for m in members if m.path not in done], plan, work, execution):
+            add_member(path, member.path, member.purpose, member.command(plan), zoo)
+            done.add(member.path)
+            count += 1
+            report("member", member.scenario, member.path)
+
+    add(first_stage(plan))
+    if "m3ddpg" in plan.algorithms:
+        for scenario in plan.scenarios:
+            needed = [m.path for m in first_stage(plan) if m.scenario == scenario and m.algo != "ddpg"]
+            if scenario not in chosen and all(path in done for path in needed):
+                chosen[scenario] = run_selection(scenario, plan, zoo)
+                report("alpha", scenario, f"alpha {chosen[scenario]:g}")
+        add(second_stage(plan, chosen))
+    return read_manifest(zoo)
