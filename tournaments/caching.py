@@ -26,7 +26,7 @@ import arena
 ROOT = Path(__file__).resolve().parent.parent
 # the code that produces numbers: the worlds, the learners and policies, the tournaments (not the CLI or reports)
 SOURCES = ("arena", "agents", "tournaments")
-EXCLUDED = {Path("arena/cli.py")}
+EXCLUDED = {Path("arena/cli.py"), Path("arena/display.py")}
 DEFAULT_CACHE = Path("runs") / "cache"
 
 
