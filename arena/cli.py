@@ -23,6 +23,8 @@ app = typer.Typer(no_args_is_help=True, add_completion=False, pretty_exceptions_
                   help="Robustness evaluation and tournaments for multi-agent RL on the particle worlds (M3DDPG).")
 configs_app = typer.Typer(no_args_is_help=True, help="The fixed 2500-configuration evaluation sets.")
 app.add_typer(configs_app, name="configs")
+zoo_app = typer.Typer(no_args_is_help=True, help="The shipped model zoo (agents/zoo): build it, verify it, list it.")
+app.add_typer(zoo_app, name="zoo")
 
 EnvsOption = Annotated[
     str, typer.Option("--envs", help="'all' or a comma-separated list of scenario names or mpe2 ids.")]
@@ -35,6 +37,9 @@ ReportOption = Annotated[bool, typer.Option(help="Write the tables, figures and 
 TRAIN_CONFIG, HYPERPARAMETERS = "agents.training:TrainConfig", "agents.learner:Hyperparameters"
 EVALUATION, DISRUPTION = "tournaments.evaluation:EvaluationSettings", "tournaments.disruption:DisruptSettings"
 EXECUTION = "tournaments.scheduling:Execution"
+ZOO_PLAN = "tournaments.zoo_training:ZooPlan"
+ZooOption = Annotated[Path | None, typer.Option("--zoo", help="The zoo folder (default: the shipped agents/zoo).")]
+WorkOption = Annotated[Path, typer.Option("--work", help="Folder of the members' runs and resumable state.")]
 
 
 def fail(message: str) -> NoReturn:
@@ -58,6 +63,12 @@ def scenario_names(envs: str) -> list[str]:
 
     with one_line_errors():
         return parse_list(envs)
+
+
+def zoo_dir(zoo: Path | None) -> Path:
+    from agents.model_zoo import ZOO_DIR
+
+    return zoo or ZOO_DIR
 
 
 def stamped(out: Path | None, name: str) -> Path:
@@ -222,6 +233,45 @@ def disrupt(
     print_frame("Frozen normal teams against disruptive adversaries (mean return)", outcome.table,
                 ["scenario", "victim", "victims", "runs", "before", "after", "gap"])
     finish(f"{outcome.runs} disruptor runs ({outcome.cached} from the cache)", outcome.out, report)
+
+
+@zoo_app.command("train")
+@options_from(plan=Fields(ZOO_PLAN, exclude=("scenarios", "algorithms", "alpha_grid")),
+              execution=Fields(EXECUTION, exclude=("cache", "force")))
+def zoo_train(envs: EnvsOption = "all", zoo: ZooOption = None, work: WorkOption = Path("runs/zoo"), *,
+              plan: dict[str, Any], execution: dict[str, Any]) -> None:
+    """Train what the zoo lacks of its plan (skipping finished members, resuming interrupted ones), choosing
+    each scenario's M3DDPG alpha by the plan's rule before its M3DDPG members train."""
+    from arena.display import ZooBars
+    from tournaments.scheduling import Execution
+    from tournaments.zoo_training import ZooPlan, build
+
+    with one_line_errors(), ZooBars() as bars:
+        entries = build(ZooPlan(tuple(scenario_names(envs)), **plan), Execution(**execution), zoo_dir(zoo), work,
+                        bars)
+    typer.echo(f"{len(entries)} members in {zoo_dir(zoo)}")
+
+
+@zoo_app.command("verify")
+def zoo_verify(zoo: ZooOption = None) -> None:
+    """Check every member's weights against its hash and every manifest row against its meta.json."""
+    from agents.model_zoo import read_manifest, verify
+
+    for problem in (problems := verify(zoo_dir(zoo))):
+        typer.secho(problem, err=True, fg=typer.colors.RED)
+    if problems:
+        fail(f"{len(problems)} problem(s) in the zoo {zoo_dir(zoo)}")
+    typer.echo(f"ok: {len(read_manifest(zoo_dir(zoo)))} members verified in {zoo_dir(zoo)}")
+
+
+@zoo_app.command("list")
+def zoo_list(zoo: ZooOption = None) -> None:
+    """The zoo's manifest as a table."""
+    from agents.model_zoo import read_manifest
+    from arena.display import print_manifest
+
+    with one_line_errors():
+        print_manifest(read_manifest(zoo_dir(zoo)))
 
 
 def make_report(runs: list[Path], out: Path) -> None:

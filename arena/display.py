@@ -22,9 +22,11 @@ from rich.table import Table
 if TYPE_CHECKING:
     import pandas as pd
 
+    from agents.model_zoo import Entry
     from agents.training import Progress as TrainProgress
     from tournaments.crossplay import CellsDone
     from tournaments.disruption import RunsDone, RunUpdate
+    from tournaments.zoo_training import BuildEvent
 
 
 def console() -> Console:
@@ -42,6 +44,13 @@ def print_table(title: str, rows: list[list[str]], columns: list[str]) -> None:
     for row in rows:
         shown.add_row(*row)
     console().print(shown)
+
+
+def print_manifest(entries: list[Entry]) -> None:
+    rows = [[e.env, e.algo, str(e.seed), "" if e.alpha is None else f"{e.alpha:g}", e.purpose, f"{e.wall_time_s:.0f}",
+             e.sha256[:12], e.path] for e in entries]
+    print_table(f"Model zoo ({len(entries)} members)", rows,
+                ["scenario", "algo", "seed", "alpha", "purpose", "wall s", "sha256", "path"])
 
 
 def print_frame(title: str, frame: pd.DataFrame, columns: list[str]) -> None:
@@ -121,3 +130,16 @@ class DisruptionBars(Bars):
             self.runs[run] = self.add(f"  {run.scenario} {progress.victim_algo} seed {run.seed}", progress.total)
         self.bars.update(self.runs[run], completed=progress.episode,
                          note=f"normal reward {progress.normal_reward:8.3f}")
+
+
+class ZooBars(Bars):
+    """One bar over the zoo's members, and a line for every member added and every alpha chosen."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.task = self.add("zoo members")
+
+    def __call__(self, event: BuildEvent) -> None:
+        self.finished, self.total = event.done, event.total
+        self.bars.update(self.task, total=event.total, completed=event.done, note=event.detail)
+        self.bars.console.print(f"{event.kind}: {event.scenario} {event.detail}".replace(":  ", ": "))

@@ -4,6 +4,7 @@ small build end to end (skip finished members, pick up an already trained one, c
 from __future__ import annotations
 
 import csv
+import json
 import shutil
 from dataclasses import replace
 
@@ -116,14 +117,19 @@ def test_a_small_build_end_to_end(tmp_path) -> None:
     plan = ZooPlan(scenarios=("keep-away",), seeds=(0,), alpha_grid=(0.1, 0.01), selection_seeds=(5,),
                    selection_configs=16, episodes=40, num_envs=20)
     ddpg = MemberPlan("keep-away", "ddpg", 0, None, "zoo")
-    train(ddpg.config(plan), work / ddpg.path)  # trained before, as an interrupted build would leave it
+    # as a stopped build leaves a member that finished training but was not yet copied into the zoo
+    trained = json.loads((train(ddpg.config(plan), work / ddpg.path) / "meta.json").read_text())
     events = []
     entries = build(plan, Execution(jobs=1), zoo, work, events.append)
     assert sorted((e.purpose, e.algo, e.alpha) for e in entries) == [
         ("alpha-selection", "m3ddpg", 0.01), ("alpha-selection", "m3ddpg", 0.1), ("zoo", "ddpg", None),
         ("zoo", "m3ddpg", selections(zoo)["keep-away"]["alpha"]), ("zoo", "maddpg", None)]
     assert verify(zoo) == []
-    assert [e.kind for e in events].count("alpha") == 1 and events[-1].done == events[-1].total == 5
+    assert not list(work.rglob("training_state.*"))  # finished members keep no replay
+    assert [e.kind for e in events] == ["start", "member", "member", "member", "member", "alpha", "member"]
+    assert (events[0].done, events[-1].done, events[-1].total) == (0, 5, 5)
+    taken = next(e for e in entries if e.algo == "ddpg")  # taken over, not trained again (same wall time)
+    assert (taken.sha256, taken.wall_time_s) == (trained["weights_sha256"], trained["wall_time_s"])
     with (zoo / "alpha_selection.csv").open() as handle:
         rows = list(csv.DictReader(handle))
     assert len(rows) == 2 * 1 * 2  # two selection runs x one MADDPG member x two roles

@@ -18,7 +18,8 @@ alpha's score is the mean over its selection runs; the highest wins, a tie going
 
 A member trains in the work folder (`runs/zoo/<member path>`), resuming from its training state if it was
 interrupted, and is copied into the zoo (actors, metadata and curve: `agents.model_zoo.add_member`) the moment
-it finishes, so every finished member survives a stop. Members run in parallel on the tournaments' backends.
+it finishes, so every finished member survives a stop; its training state is then deleted. Members run in
+parallel on the tournaments' backends.
 """
 
 from __future__ import annotations
@@ -36,7 +37,7 @@ from agents.checkpoint import load_checkpoint
 from agents.learner import Hyperparameters
 from agents.model_zoo import ZOO_DIR, Entry, add_member, member_dir, read_manifest
 from agents.policy import TeamPolicy
-from agents.training import STATE_META, TrainConfig, train
+from agents.training import STATE, STATE_META, TrainConfig, train
 from arena.configs import ConfigSet
 from arena.files import atomic_write_bytes, write_csv
 from arena.scenarios import NAMES
@@ -206,7 +207,7 @@ def run_selection(scenario: str, plan: ZooPlan, zoo: Path = ZOO_DIR) -> float:
 class BuildEvent:
     """What `build` reports: a member added to the zoo, or a scenario's alpha chosen."""
 
-    kind: str  # "member" or "alpha"
+    kind: str  # "start", "member" (added to the zoo) or "alpha" (chosen for a scenario)
     scenario: str
     detail: str
     done: int
@@ -243,10 +244,13 @@ def build(plan: ZooPlan, execution: Execution, zoo: Path = ZOO_DIR, work: Path =
         nonlocal count
         for member, path in _train_all([m for m in members if m.path not in done], plan, work, execution):
             add_member(path, member.path, member.purpose, member.command(plan), zoo)
+            for name in (STATE, STATE_META):  # a finished member's replay (up to ~0.6 GB) is no longer needed
+                (path / name).unlink(missing_ok=True)
             done.add(member.path)
             count += 1
             report("member", member.scenario, member.path)
 
+    report("start", "", f"{count} of {total} members already in {zoo}")
     add(first_stage(plan))
     if "m3ddpg" in plan.algorithms:
         for scenario in plan.scenarios:
