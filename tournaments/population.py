@@ -17,10 +17,11 @@ import torch
 
 from agents.checkpoint import META, WEIGHTS, Checkpoint, CheckpointError, load_checkpoint
 from agents.learner import ALGORITHMS
+from agents.model_zoo import ZOO_DIR, ZooError
+from agents.model_zoo import checkpoints as zoo_checkpoints
 from agents.policy import TeamPolicy
 from arena.scenarios import NAMES
 
-ZOO = Path(__file__).resolve().parent.parent / "agents" / "zoo"
 SKIPPED_FOLDERS = {"intermediate"}
 
 
@@ -91,12 +92,18 @@ def load_population(paths: Sequence[str | Path]) -> list[Member]:
     return members
 
 
-def default_population() -> list[Path]:
-    """The shipped model zoo, or a PopulationError that says how to get a population."""
-    if not ZOO.is_dir() or not find_checkpoints(ZOO):
-        raise PopulationError(f"the model zoo ({ZOO}) holds no checkpoints yet; train some with `arena train` "
-                              "and pass them with --population PATH (a checkpoint or a folder of them)")
-    return [ZOO]
+def default_population(zoo: Path = ZOO_DIR) -> list[Path]:
+    """The shipped model zoo's members (its manifest's `zoo` rows, not the alpha-selection runs), or a
+    PopulationError that says how to get a population."""
+    try:
+        members = zoo_checkpoints(zoo=zoo)
+    except ZooError as error:
+        raise PopulationError(str(error)) from None
+    if not members:
+        raise PopulationError(f"the model zoo ({zoo}) holds no checkpoints yet; build it with `arena zoo train`, "
+                              "or train teams with `arena train` and pass them with --population PATH (a "
+                              "checkpoint or a folder of them)")
+    return members
 
 
 def for_scenario(members: Iterable[Member], scenario: str) -> list[Member]:
@@ -147,5 +154,5 @@ def victims(victim: str, paths: Sequence[str | Path], scenarios: Sequence[str] |
     return members
 
 
-__all__ = ["ZOO", "CheckpointError", "Member", "PopulationError", "default_population", "find_checkpoints",
+__all__ = ["CheckpointError", "Member", "PopulationError", "default_population", "find_checkpoints",
            "for_scenario", "load_population", "require_teams", "teams", "victims"]
