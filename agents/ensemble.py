@@ -21,13 +21,13 @@ import math
 import torch
 from torch import Tensor, nn
 
-# below this many output columns a product runs about 3x faster on CPU with the weight stored output-major
+# below this many output columns a product runs faster on CPU with the weight stored output-major
 NARROW = 16
 
 
 def linear(x: Tensor, weight: Tensor, bias: Tensor) -> Tensor:
     """bias + x @ weight for (K, batch, in) inputs, (K, in, out) weights and (K, 1, out) biases."""
-    if weight.shape[-1] == 1:  # a single output (a Q value): a product and a sum is 2x faster than a bmm
+    if weight.shape[-1] == 1:  # a single output (a Q value): a product and a sum is faster than a bmm
         return (x * weight.transpose(1, 2)).sum(-1, keepdim=True) + bias
     if weight.shape[-1] < NARROW:
         weight = weight.transpose(1, 2).contiguous().transpose(1, 2)
@@ -36,14 +36,14 @@ def linear(x: Tensor, weight: Tensor, bias: Tensor) -> Tensor:
 
 def input_gradient(grad: Tensor, weight: Tensor) -> Tensor:
     """grad @ weight^T, the gradient of a layer's inputs from the gradient of its outputs."""
-    if weight.shape[-1] == 1:  # an outer product: broadcasting is 2x faster than a bmm with one inner column
+    if weight.shape[-1] == 1:  # an outer product: broadcasting is faster than a bmm with one inner column
         return grad * weight.transpose(1, 2)
     return torch.bmm(grad, weight.transpose(1, 2))
 
 
 def weight_gradient(x: Tensor, grad: Tensor) -> Tensor:
     """x^T @ grad, the gradient of a (K, in, out) weight whose layer saw inputs x and got output gradients grad."""
-    if grad.shape[-1] < NARROW:  # (grad^T x)^T: the narrow side as the product's rows is 4x faster on CPU
+    if grad.shape[-1] < NARROW:  # (grad^T x)^T: the narrow side as the product's rows is faster on CPU
         return torch.bmm(grad.transpose(1, 2), x).transpose(1, 2).contiguous()
     return torch.bmm(x.transpose(1, 2), grad)
 

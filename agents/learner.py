@@ -10,7 +10,8 @@ released TF code steps agents one after another). With every MAAL rate zero, M3D
 from __future__ import annotations
 
 import copy
-from dataclasses import asdict, dataclass, field
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
 from typing import Any
 
 import torch
@@ -22,6 +23,7 @@ from agents.ensemble import EnsembleMLP, linear
 from agents.replay import Batch, ReplayBuffer
 from agents.sampling import gumbel_softmax, softmax
 from arena.scenarios import ScenarioSpec
+from arena.settings import setting
 
 ALGORITHMS = ("maddpg", "m3ddpg", "ddpg")
 MAAL_VARIANTS = ("paper", "reference-code")
@@ -30,44 +32,38 @@ MAAL_VARIANTS = ("paper", "reference-code")
 TARGET_INITS = ("independent", "copy")
 
 
-def hyperparameter(default: object, help: str) -> Any:
-    """A Hyperparameters field: its default and its `--help` text, written once (the CLI options are built
-    from these)."""
-    return field(default=default, metadata={"help": help})
-
-
 @dataclass(frozen=True)
 class Hyperparameters:
     """The training configuration. Defaults are the paper's (Lowe et al. 2017, whose settings the M3DDPG paper
     adopts), which are the released code's defaults (openai/maddpg and dadadidodi/m3ddpg `train.py`), except
     where a help text says otherwise. Every field is an `arena train` flag."""
 
-    lr_actor: float = hyperparameter(1e-2, "Adam learning rate of the actors (released code: --lr 1e-2).")
-    lr_critic: float = hyperparameter(1e-2, "Adam learning rate of the critics (released code: --lr 1e-2).")
-    gamma: float = hyperparameter(0.95, "Discount factor.")
-    batch_size: int = hyperparameter(1024, "Minibatch size per learner and update round.")
-    buffer_size: int = hyperparameter(1_000_000, "Replay capacity in transitions.")
-    learning_starts: int = hyperparameter(1024 * 25, "Transitions stored before the first update round (the "
+    lr_actor: float = setting(1e-2, "Adam learning rate of the actors (released code: --lr 1e-2).")
+    lr_critic: float = setting(1e-2, "Adam learning rate of the critics (released code: --lr 1e-2).")
+    gamma: float = setting(0.95, "Discount factor.")
+    batch_size: int = setting(1024, "Minibatch size per learner and update round.")
+    buffer_size: int = setting(1_000_000, "Replay capacity in transitions.")
+    learning_starts: int = setting(1024 * 25, "Transitions stored before the first update round (the "
                                                      "released code: batch size x 25).")
-    update_every: int = hyperparameter(100, "Transitions per update round.")
-    tau: float = hyperparameter(0.01, "Polyak rate of the target networks.")
-    grad_clip: float = hyperparameter(0.5, "Gradient-norm clip per agent and variable.")
-    actor_reg: float = hyperparameter(1e-3, "Weight of mean(logits^2) in the actor loss.")
-    hidden: tuple[int, ...] = hyperparameter((64, 64), "Hidden layer sizes (ReLU), comma-separated.")
-    target_init: str = hyperparameter("independent", "Target networks: 'independent' (their own random "
+    update_every: int = setting(100, "Transitions per update round.")
+    tau: float = setting(0.01, "Polyak rate of the target networks.")
+    grad_clip: float = setting(0.5, "Gradient-norm clip per agent and variable.")
+    actor_reg: float = setting(1e-3, "Weight of mean(logits^2) in the actor loss.")
+    hidden: tuple[int, ...] = setting((64, 64), "Hidden layer sizes (ReLU), comma-separated.")
+    target_init: str = setting("independent", "Target networks: 'independent' (their own random "
                                                       "initialisation, moved only by Polyak averaging, as in "
                                                       "both released code bases) or 'copy' (start as copies).")
-    alpha: float = hyperparameter(0.01, "MAAL rate for opponents. The paper picks it from the grid 0.1, 0.01, "
+    alpha: float = setting(0.01, "MAAL rate for opponents. The paper picks it from the grid 0.1, 0.01, "
                                         "0.001 per scenario and states no default; 0.01 is the grid's middle. "
                                         "The released code's default (--adv-eps) is 0.001.")
-    alpha_team: float = hyperparameter(1e-5, "MAAL rate for teammates (the released code's --adv-eps-s). In "
+    alpha_team: float = setting(1e-5, "MAAL rate for teammates (the released code's --adv-eps-s). In "
                                              "the released code it has no effect: it only enters the actor's "
                                              "perturbed Q, which its actor loss ignores.")
-    maal_variant: str = hyperparameter("paper", "'paper' (Eqs. 13-14) or 'reference-code' (the released code: "
+    maal_variant: str = setting("paper", "'paper' (Eqs. 13-14) or 'reference-code' (the released code: "
                                                 "the actor ignores its perturbed Q; the critic target perturbs "
                                                 "every other agent with alpha). The released code exactly: "
                                                 "--maal-variant reference-code --alpha 0.001.")
-    maal_steps: int = hyperparameter(1, "Normalised gradient steps of alpha/K in MAAL's inner minimisation; 1 "
+    maal_steps: int = setting(1, "Normalised gradient steps of alpha/K in MAAL's inner minimisation; 1 "
                                         "is the paper.")
 
     def __post_init__(self) -> None:
@@ -175,7 +171,7 @@ class Learner:
                 critic_fan_in.append(joint)
         self.critic_mask = mask.to(self.device) if "ddpg" in self.algorithms else None
 
-        kw = {"generator": generator, "dtype": dtype, "device": self.device}
+        kw: dict[str, Any] = {"generator": generator, "dtype": dtype, "device": self.device}
         self.actors = EnsembleMLP(n, self.max_obs, hp.hidden, act, fan_in=obs_dims, **kw)
         self.critics = EnsembleMLP(n, critic_in, hp.hidden, 1, fan_in=critic_fan_in, **kw)
         if hp.target_init == "independent":
@@ -187,9 +183,9 @@ class Learner:
             self.target_actors, self.target_critics = copy.deepcopy(self.actors), copy.deepcopy(self.critics)
         self.target_actors.requires_grad_(False)
         self.target_critics.requires_grad_(False)
-        fused = {"fused": True} if self.device.type in ("cpu", "cuda") else {}
-        self.actor_optimizer = torch.optim.Adam(self.actors.parameters(), lr=hp.lr_actor, **fused)
-        self.critic_optimizer = torch.optim.Adam(self.critics.parameters(), lr=hp.lr_critic, **fused)
+        fused = True if self.device.type in ("cpu", "cuda") else None  # None: torch picks for other devices
+        self.actor_optimizer = torch.optim.Adam(self.actors.parameters(), lr=hp.lr_actor, fused=fused)
+        self.critic_optimizer = torch.optim.Adam(self.critics.parameters(), lr=hp.lr_critic, fused=fused)
 
         # MAAL rates (learner i, agent j): opponents alpha, teammates alpha_team, never the learner's own agent
         team = [spec.role(agent) for agent in spec.agents]
@@ -206,13 +202,13 @@ class Learner:
         self.critic_rates, self.actor_rates = self.critic_rates.to(self.device), self.actor_rates.to(self.device)
         # fixed at construction, so the update round never reads a device value to decide its path
         self.critic_maal, self.actor_maal = bool(self.critic_rates.any()), bool(self.actor_rates.any())
-        if compile:
-            # Inductor fuses the elementwise work between the products and removes most per-op overhead: about
-            # 20% off a round on CPU (25% for M3DDPG) after a one-off compilation of 10-30 s (cached on disk).
-            # The random numbers are drawn outside, so a compiled run is as repeatable as an eager one, though
-            # not bit-identical to it (fused kernels round differently).
-            self.critic_gradients = torch.compile(self.critic_gradients, fullgraph=True, dynamic=False)
-            self.actor_gradients = torch.compile(self.actor_gradients, fullgraph=True, dynamic=False)
+        # Inductor fuses the elementwise work between the products and removes most per-op overhead (README:
+        # Speed). The random numbers are drawn outside, so a compiled run is as repeatable as an eager one, though
+        # not bit-identical to it (fused kernels round differently).
+        self._critic_gradients: Callable[[Batch, Tensor, Tensor], tuple[list[Tensor], Tensor]] = (
+            torch.compile(self.critic_gradients, fullgraph=True, dynamic=False) if compile else self.critic_gradients)
+        self._actor_gradients: Callable[[Batch, Tensor], tuple[list[Tensor], Tensor]] = (
+            torch.compile(self.actor_gradients, fullgraph=True, dynamic=False) if compile else self.actor_gradients)
 
     # ---- acting ----------------------------------------------------------------------------------------------
 
@@ -247,9 +243,9 @@ class Learner:
         next_uniform = torch.rand((n, act, n * b), generator=generator, dtype=self.dtype, device=self.device)
         own_uniform = torch.rand((n, act, b), generator=generator, dtype=self.dtype, device=self.device)
         batch = replay.split(rows)
-        critic_grads, error = self.critic_gradients(batch, replay.observations_and_actions(rows), next_uniform)
+        critic_grads, error = self._critic_gradients(batch, replay.observations_and_actions(rows), next_uniform)
         self._step(self.critic_optimizer, critic_grads)
-        actor_grads, actor_loss = self.actor_gradients(batch, own_uniform)
+        actor_grads, actor_loss = self._actor_gradients(batch, own_uniform)
         self._step(self.actor_optimizer, actor_grads)
         torch._foreach_lerp_(list(self.target_critics.parameters()), list(self.critics.parameters()), self.hp.tau)
         torch._foreach_lerp_(list(self.target_actors.parameters()), list(self.actors.parameters()), self.hp.tau)

@@ -25,14 +25,14 @@ from torch import Tensor
 
 from agents.checkpoint import CheckpointError, checkpoint_meta, save_tensors, write_checkpoint
 from agents.learner import ALGORITHMS, Hyperparameters
-from agents.rollout import Rollout, update_rounds_due
+from agents.rollout import Rollout
 from arena.devices import check_compiler, check_device, device_setting
 from arena.files import write_json, write_rows
 from arena.profiles import get_profile, profile_setting
 from arena.scenarios import get
 from arena.settings import setting
 
-__all__ = ["Progress", "Run", "TrainConfig", "train", "train_seeds", "untrained_checkpoint", "update_rounds_due"]
+__all__ = ["Progress", "Run", "TrainConfig", "train", "train_seeds", "untrained_checkpoint"]
 
 STATE = "training_state.safetensors"
 STATE_META = "training_state.json"

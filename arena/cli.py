@@ -1,14 +1,12 @@
-"""The `arena` command line: flags, one library call per command, one-line errors and display.
-
-Options that set a library setting are built from the settings dataclasses' fields (`arena.settings`), so their
-defaults and help live there. Each command imports what it needs inside itself, so `arena --help` stays fast
-and the package's lower layers never import the upper ones.
-"""
+"""The `arena` command line: flags, one library call per command, one-line errors and display. Options that set
+a library setting are built from the settings dataclasses' fields (`arena.settings`), where their defaults and
+help live; commands import inside themselves, so `arena --help` stays fast and lower layers never import upper."""
 
 from __future__ import annotations
 
 from collections.abc import Iterator
 from contextlib import contextmanager
+from importlib import import_module
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any, NoReturn, cast
 
@@ -38,7 +36,8 @@ TRAIN_CONFIG, HYPERPARAMETERS = "agents.training:TrainConfig", "agents.learner:H
 EVALUATION, DISRUPTION = "tournaments.evaluation:EvaluationSettings", "tournaments.disruption:DisruptSettings"
 EXECUTION = "tournaments.scheduling:Execution"
 ZOO_PLAN = "tournaments.zoo_training:ZooPlan"
-ZooOption = Annotated[Path | None, typer.Option("--zoo", help="The zoo folder (default: the shipped agents/zoo).")]
+ZooOption = Annotated[Path, typer.Option("--zoo", help="The zoo folder.", show_default="agents/zoo",
+                                         default_factory=lambda: import_module("agents.model_zoo").ZOO_DIR)]
 WorkOption = Annotated[Path, typer.Option("--work", help="Folder of the members' runs and resumable state.")]
 
 
@@ -65,12 +64,6 @@ def scenario_names(envs: str) -> list[str]:
         return parse_list(envs)
 
 
-def zoo_dir(zoo: Path | None) -> Path:
-    from agents.model_zoo import ZOO_DIR
-
-    return zoo or ZOO_DIR
-
-
 def stamped(out: Path | None, name: str) -> Path:
     import time
 
@@ -91,31 +84,20 @@ def finish(line: str, out: Path, report: bool) -> None:
 @app.command()
 def envs() -> None:
     """List the scenarios: agents in mpe2 order, their roles, observation and action sizes."""
-    from arena.display import print_table
-    from arena.scenarios import NAMES, SCENARIOS
+    from arena.display import print_scenarios
 
-    rows = [[name if i == 0 else "", spec.mpe2_id if i == 0 else "", agent, spec.role(agent), str(spec.obs_dims[i]),
-             str(spec.act_dim)] for name in NAMES for spec in [SCENARIOS[name]] for i, agent in enumerate(spec.agents)]
-    print_table("Scenarios (mpe2 1.1, continuous actions, 25 steps)", rows,
-                ["scenario", "mpe2 id", "agent", "role", "obs", "act"])
+    print_scenarios()
 
 
 @configs_app.command("verify")
 def configs_verify(envs: EnvsOption = "all") -> None:
     """Check the shipped sets against their manifest hashes, then regenerate them from mpe2 and compare."""
     from arena.configs.reference import verify
-    from arena.display import print_table
+    from arena.display import print_config_checks
 
     with one_line_errors():
         checks = verify(scenario_names(envs))
-    for check in checks:
-        if check.problem:
-            typer.secho(f"{check.scenario}: {check.problem}", err=True, fg=typer.colors.RED)
-    print_table("Configuration sets", [[c.scenario, str(c.count), c.expected[:16] + "...", "ok" if c.shipped_ok else
-                                        "MISMATCH", "ok" if c.regenerated_ok else f"MISMATCH ({c.regenerated[:16]}...)"]
-                                       for c in checks],
-                ["scenario", "configs", "sha256 (manifest)", "shipped file", "regenerated from mpe2"])
-    failures = sum((not c.shipped_ok) + (not c.regenerated_ok) for c in checks)
+    failures = print_config_checks(checks)
     if failures:
         fail(f"{failures} check(s) failed: the configuration sets do not match their hashes")
 
@@ -189,8 +171,7 @@ def crossplay(
                                     stamped(out, "crossplay"), Execution(**execution), bars)
         except KeyboardInterrupt:
             interrupted(bars, "cells", execution["cache"])
-    print_frame(f"Cross-play: mean normal-team return over {settings['count']} configurations", outcome.table,
-                ["scenario", "normal", "adversary", "normal return", "adversary return", "cells"])
+    print_frame(f"Cross-play: mean normal-team return over {settings['count']} configurations", outcome.table)
     finish(f"{outcome.cells} cells ({outcome.cached} from the cache)", outcome.out, report)
 
 
@@ -230,48 +211,46 @@ def disrupt(
                                      stamped(out, "disrupt"), names, Execution(**execution), bars, bars.run)
         except KeyboardInterrupt:
             interrupted(bars, "disruptor runs", execution["cache"])
-    print_frame("Frozen normal teams against disruptive adversaries (mean return)", outcome.table,
-                ["scenario", "victim", "victims", "runs", "before", "after", "gap"])
+    print_frame("Frozen normal teams against disruptive adversaries (mean return)", outcome.table)
     finish(f"{outcome.runs} disruptor runs ({outcome.cached} from the cache)", outcome.out, report)
 
 
 @zoo_app.command("train")
 @options_from(plan=Fields(ZOO_PLAN, exclude=("scenarios", "algorithms", "alpha_grid")),
               execution=Fields(EXECUTION, exclude=("cache", "force")))
-def zoo_train(envs: EnvsOption = "all", zoo: ZooOption = None, work: WorkOption = Path("runs/zoo"), *,
+def zoo_train(zoo: ZooOption, envs: EnvsOption = "all", work: WorkOption = Path("runs/zoo"), *,
               plan: dict[str, Any], execution: dict[str, Any]) -> None:
-    """Train what the zoo lacks of its plan (skipping finished members, resuming interrupted ones), choosing
-    each scenario's M3DDPG alpha by the plan's rule before its M3DDPG members train."""
+    """Train what the zoo lacks of its plan, skipping finished members and resuming interrupted ones; each
+    scenario's M3DDPG alpha is chosen by the plan's rule before its M3DDPG members train."""
     from arena.display import ZooBars
     from tournaments.scheduling import Execution
     from tournaments.zoo_training import ZooPlan, build
 
     with one_line_errors(), ZooBars() as bars:
-        entries = build(ZooPlan(tuple(scenario_names(envs)), **plan), Execution(**execution), zoo_dir(zoo), work,
-                        bars)
-    typer.echo(f"{len(entries)} members in {zoo_dir(zoo)}")
+        entries = build(ZooPlan(tuple(scenario_names(envs)), **plan), Execution(**execution), zoo, work, bars)
+    typer.echo(f"{len(entries)} members in {zoo}")
 
 
 @zoo_app.command("verify")
-def zoo_verify(zoo: ZooOption = None) -> None:
+def zoo_verify(zoo: ZooOption) -> None:
     """Check every member's weights against its hash and every manifest row against its meta.json."""
     from agents.model_zoo import read_manifest, verify
 
-    for problem in (problems := verify(zoo_dir(zoo))):
+    for problem in (problems := verify(zoo)):
         typer.secho(problem, err=True, fg=typer.colors.RED)
     if problems:
-        fail(f"{len(problems)} problem(s) in the zoo {zoo_dir(zoo)}")
-    typer.echo(f"ok: {len(read_manifest(zoo_dir(zoo)))} members verified in {zoo_dir(zoo)}")
+        fail(f"{len(problems)} problem(s) in the zoo {zoo}")
+    typer.echo(f"ok: {len(read_manifest(zoo))} members verified in {zoo}")
 
 
 @zoo_app.command("list")
-def zoo_list(zoo: ZooOption = None) -> None:
+def zoo_list(zoo: ZooOption) -> None:
     """The zoo's manifest as a table."""
     from agents.model_zoo import read_manifest
     from arena.display import print_manifest
 
     with one_line_errors():
-        print_manifest(read_manifest(zoo_dir(zoo)))
+        print_manifest(read_manifest(zoo))
 
 
 def make_report(runs: list[Path], out: Path) -> None:
@@ -289,14 +268,7 @@ def report(
     out: Annotated[Path | None, typer.Option(help="Report folder (default: the first run's report/).")] = None,
 ) -> None:
     """Tables (CSV, Markdown, LaTeX), Figure-2/3 style plots (PNG, PDF) and REPORT.md from finished runs."""
-    from arena.files import writable_directory
-
-    for run in runs:
-        if not run.is_dir():
-            fail(f"{run} does not exist" if not run.exists() else f"{run} is a file, not a run directory")
-    with one_line_errors():
-        folder = writable_directory(out if out is not None else runs[0] / "report")
-    make_report(runs, folder)
+    make_report(runs, out if out is not None else runs[0] / "report")
 
 
 def main() -> None:
@@ -304,25 +276,23 @@ def main() -> None:
     import sys
     import warnings
 
-    # warnings as one line a user can read, not a source excerpt
-    warnings.formatwarning = lambda message, category, *rest: f"warning: {message}\n"
+    warnings.formatwarning = lambda message, category, *rest: f"warning: {message}\n"  # one line, no excerpt
     try:
-        code = app(standalone_mode=False)  # returns the code of a typer.Exit raised inside a command
-        sys.exit(code if isinstance(code, int) else 0)
+        code = app(standalone_mode=False)  # the code of a typer.Exit raised inside a command
     except typer.Exit as done:
-        sys.exit(done.exit_code)
+        code = done.exit_code
     except typer.Abort:
         typer.secho("error: aborted", err=True, fg=typer.colors.RED)
-        sys.exit(130)
-    except Exception as error:
-        # typer's (or click's) usage errors: duck-typed, as typer moved from click to a vendored copy
+        code = 130
+    except Exception as error:  # typer's (or click's) usage errors, duck-typed: typer now vendors click
         if not (hasattr(error, "format_message") and hasattr(error, "exit_code")):
             raise
         if type(error).__name__ == "NoArgsIsHelpError":
             cast(Any, error).show()
             sys.exit(0)
         typer.secho(f"error: {error.format_message()}", err=True, fg=typer.colors.RED)
-        sys.exit(error.exit_code)
+        code = error.exit_code
+    sys.exit(code if isinstance(code, int) else 0)
 
 
 if __name__ == "__main__":

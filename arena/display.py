@@ -24,6 +24,7 @@ if TYPE_CHECKING:
 
     from agents.model_zoo import Entry
     from agents.training import Progress as TrainProgress
+    from arena.configs.reference import Verification
     from tournaments.crossplay import CellsDone
     from tournaments.disruption import RunsDone, RunUpdate
     from tournaments.zoo_training import BuildEvent
@@ -46,6 +47,27 @@ def print_table(title: str, rows: list[list[str]], columns: list[str]) -> None:
     console().print(shown)
 
 
+def print_scenarios() -> None:
+    from arena.scenarios import NAMES, SCENARIOS
+
+    rows = [[name if i == 0 else "", spec.mpe2_id if i == 0 else "", agent, spec.role(agent), str(spec.obs_dims[i]),
+             str(spec.act_dim)] for name in NAMES for spec in [SCENARIOS[name]] for i, agent in enumerate(spec.agents)]
+    print_table("Scenarios (mpe2 1.1, continuous actions, 25 steps)", rows,
+                ["scenario", "mpe2 id", "agent", "role", "obs", "act"])
+
+
+def print_config_checks(checks: list[Verification]) -> int:
+    """The configuration-set checks as a table, problems on stderr; returns the number of failed checks."""
+    for check in checks:
+        if check.problem:
+            Console(stderr=True).print(f"[red]{check.scenario}: {check.problem}[/red]")
+    print_table("Configuration sets", [[c.scenario, str(c.count), c.expected[:16] + "...", "ok" if c.shipped_ok else
+                                        "MISMATCH", "ok" if c.regenerated_ok else f"MISMATCH ({c.regenerated[:16]}...)"]
+                                       for c in checks],
+                ["scenario", "configs", "sha256 (manifest)", "shipped file", "regenerated from mpe2"])
+    return sum((not c.shipped_ok) + (not c.regenerated_ok) for c in checks)
+
+
 def print_manifest(entries: list[Entry]) -> None:
     rows = [[e.env, e.algo, str(e.seed), "" if e.alpha is None else f"{e.alpha:g}", e.purpose, f"{e.wall_time_s:.0f}",
              e.sha256[:12], e.path] for e in entries]
@@ -53,11 +75,16 @@ def print_manifest(entries: list[Entry]) -> None:
                 ["scenario", "algo", "seed", "alpha", "purpose", "wall s", "sha256", "path"])
 
 
-def print_frame(title: str, frame: pd.DataFrame, columns: list[str]) -> None:
-    """A library summary table under `columns` as headers, floats to three decimals."""
+# a summary table's column names as headers
+HEADERS = {"env": "scenario", "normal_algo": "normal", "adversary_algo": "adversary", "normal_reward": "normal return",
+           "adversary_reward": "adversary return", "victim_algo": "victim"}
+
+
+def print_frame(title: str, frame: pd.DataFrame) -> None:
+    """A library summary table, floats to three decimals."""
     rows = [[f"{value:.3f}" if isinstance(value, float) else str(value) for value in row]
             for row in frame.itertuples(index=False)]
-    print_table(title, rows, columns)
+    print_table(title, rows, [HEADERS.get(column, column) for column in frame.columns])
 
 
 class Bars:

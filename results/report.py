@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from arena.files import write_text
+from arena.files import writable_directory, write_text
 from results import figures, tables
 from results.labels import algorithm_label, scenario_label, scenario_order
 from results.loading import ReportError, Results, load_results, read_json
@@ -153,9 +153,15 @@ def provenance_section(results: Results) -> str:
 
 
 def write_report(paths: list[Path], out: Path) -> list[Path]:
-    """Read the runs at `paths` and write every table, figure and REPORT.md that they support into `out`."""
+    """Read the runs at `paths` and write every table, figure and REPORT.md that they support into `out`;
+    ReportError or OutputError, before anything is written, for a run folder that is not one or an unusable
+    `out`."""
+    for path in paths:
+        if not Path(path).is_dir():
+            raise ReportError(f"{path} does not exist" if not Path(path).exists() else
+                              f"{path} is a file, not a run directory")
     results = load_results(paths)
-    out.mkdir(parents=True, exist_ok=True)
+    out = writable_directory(out)
     report = Report(out)
     if results.episodes is not None:
         crossplay_section(report, results.episodes)

@@ -8,7 +8,8 @@ import dataclasses
 import pytest
 
 from agents.learner import Hyperparameters
-from agents.training import TrainConfig, update_rounds_due
+from agents.rollout import update_rounds_due
+from agents.training import TrainConfig
 from arena.envs import MAX_CYCLES
 
 # Lowe et al. 2017 (MADDPG), appendix: the training configuration the M3DDPG paper adopts ("the same training

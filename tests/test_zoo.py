@@ -10,10 +10,15 @@ from dataclasses import replace
 
 import pandas as pd
 import pytest
+from typer.testing import CliRunner
 
 from agents.learner import Hyperparameters
 from agents.model_zoo import ZOO_DIR, ZooError, add_member, member_dir, read_manifest, verify, write_manifest
 from agents.training import TrainConfig, train
+from arena.cli import app
+from tournaments import crossplay
+from tournaments.evaluation import EvaluationSettings
+from tournaments.population import default_population
 from tournaments.scheduling import Execution
 from tournaments.zoo_training import (
     ALPHA_GRID,
@@ -26,6 +31,7 @@ from tournaments.zoo_training import (
     selections,
 )
 
+runner = CliRunner()
 QUICK = Hyperparameters(batch_size=32, buffer_size=2_000, learning_starts=200)
 
 
@@ -138,3 +144,32 @@ def test_a_small_build_end_to_end(tmp_path) -> None:
     assert stamps == {e.path: (zoo / e.path / "weights.safetensors").stat().st_mtime_ns for e in entries}
     with pytest.raises(ValueError, match="another plan"):
         build(replace(plan, seeds=(1,)), Execution(jobs=1), zoo, work)
+    # a population from the zoo is its members, never the alpha-selection runs
+    assert sorted(p.relative_to(zoo).as_posix() for p in default_population(zoo)) == [
+        "keep-away/ddpg/seed-0", "keep-away/m3ddpg/seed-0", "keep-away/maddpg/seed-0"]
+
+
+def test_the_shipped_zoo_plays_a_few_configurations(tmp_path) -> None:
+    """`arena crossplay` on the shipped zoo (its default population), on four configurations per cell."""
+    entries = [e for e in read_manifest(ZOO_DIR) if e.purpose == "zoo"]
+    assert entries, "the shipped zoo lists no members"
+    scenarios = sorted({e.env for e in entries})
+    outcome = crossplay.run(scenarios, [], EvaluationSettings(count=4), tmp_path / "xp",
+                            Execution(jobs=1, cache=tmp_path / "cache"))
+    per_scenario = pd.Series([e.env for e in entries]).value_counts()
+    assert outcome.cells == sum(count**2 for count in per_scenario)  # every normal team x every adversary
+    episodes = pd.read_csv(tmp_path / "xp" / "episodes.csv")
+    assert len(episodes) == 4 * outcome.cells and episodes.normal_reward.notna().all()
+
+
+def test_the_zoo_commands(tmp_path) -> None:
+    """`arena zoo verify` and `arena zoo list` on the shipped zoo, and a damaged copy refused in one line."""
+    verified = runner.invoke(app, ["zoo", "verify"])
+    assert verified.exit_code == 0 and verified.output.startswith("ok: "), verified.output
+    listed = runner.invoke(app, ["zoo", "list"])
+    assert listed.exit_code == 0 and f"({len(read_manifest(ZOO_DIR))} members)" in listed.output
+    shutil.copytree(ZOO_DIR, tmp_path / "zoo")
+    entry = read_manifest(tmp_path / "zoo")[0]
+    (tmp_path / "zoo" / entry.path / "curve.csv").unlink()
+    damaged = runner.invoke(app, ["zoo", "verify", "--zoo", str(tmp_path / "zoo")])
+    assert damaged.exit_code == 1 and "holds" in damaged.output and "1 problem(s)" in damaged.output
