@@ -113,16 +113,18 @@ class MemberPlan:
                 f"--episodes {plan.episodes} --num-envs {plan.num_envs} --profile {plan.profile}")
 
 
+def zoo_members(plan: ZooPlan, algo: str) -> list[MemberPlan]:
+    return [MemberPlan(s, algo, seed, None, "zoo") for s in plan.scenarios for seed in plan.seeds]
+
+
 def first_stage(plan: ZooPlan) -> list[MemberPlan]:
-    """MADDPG and DDPG members and the selection runs, MADDPG first (the selection needs them)."""
-    members = [MemberPlan(s, algo, seed, None, "zoo") for algo in ("maddpg",) if algo in plan.algorithms
-               for s in plan.scenarios for seed in plan.seeds]
-    if "m3ddpg" in plan.algorithms:
-        members += [MemberPlan(s, "m3ddpg", seed, alpha, "alpha-selection") for s in plan.scenarios
-                    for alpha in plan.alpha_grid for seed in plan.selection_seeds]
-    members += [MemberPlan(s, algo, seed, None, "zoo") for algo in plan.algorithms if algo not in ("maddpg", "m3ddpg")
-                for s in plan.scenarios for seed in plan.seeds]
-    return members
+    """MADDPG members first (the selection scores against them), then the selection runs, then the other
+    algorithms' members."""
+    maddpg = zoo_members(plan, "maddpg") if "maddpg" in plan.algorithms else []
+    selection = [MemberPlan(s, "m3ddpg", seed, alpha, "alpha-selection") for s in plan.scenarios
+                 for alpha in plan.alpha_grid for seed in plan.selection_seeds] if "m3ddpg" in plan.algorithms else []
+    others = [m for algo in plan.algorithms if algo not in ("maddpg", "m3ddpg") for m in zoo_members(plan, algo)]
+    return maddpg + selection + others
 
 
 def second_stage(plan: ZooPlan, chosen: dict[str, float]) -> list[MemberPlan]:
