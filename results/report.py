@@ -16,7 +16,7 @@ from pathlib import Path
 import pandas as pd
 
 from arena.files import writable_directory, write_text
-from results import figures, tables
+from results import claims, figures, tables
 from results.labels import algorithm_label, scenario_label, scenario_order
 from results.loading import ReportError, Results, load_results, read_json
 from results.statistics import CONFIDENCE, RESAMPLES, SEED
@@ -105,6 +105,30 @@ def disruption_section(report: Report, curves: pd.DataFrame | None, final: pd.Da
                       f"{CONFIDENCE:.0%} CIs over victim and disruptor seeds.")
 
 
+def claims_section(report: Report, results: Results) -> None:
+    """The paper's findings, comparison by comparison, decided by their intervals (`results.claims`)."""
+    comparisons = []
+    if results.episodes is not None:
+        comparisons += claims.figure2(results.episodes) + claims.maddpg_over_ddpg(results.episodes)
+    if results.final is not None and results.curves is not None:
+        comparisons += claims.figure3(results.final, results.curves)
+    if not comparisons:
+        return
+    report.sections.append("## The paper's findings, claim by claim\n")
+    decided = claims.verdicts(comparisons)
+    shown = decided.assign(env=decided["env"].map(scenario_label)).rename(
+        columns={"finding": "Finding", "env": "Scenario", "verdict": "Verdict"})
+    report.table("claims", "Verdicts", shown, decided,
+                 "A finding holds in a scenario when the 95% interval of every one of its comparisons lies above "
+                 "zero, fails when one lies below, and is undecided otherwise.")
+    table = claims.comparison_table(comparisons)
+    shown = tables.display(table, {"difference": "Difference [95% CI]"}, []).assign(
+        Finding=table["finding"], Comparison=table["comparison"], Verdict=table["verdict"])
+    report.table("claim_comparisons", "Comparisons behind the verdicts", shown, table,
+                 "Differences of mean normal-team return; seeds resampled per side, shared opponents and "
+                 "configurations once for both.")
+
+
 def checkpoint_meta(directory: Path) -> dict[str, object]:
     """A checkpoint's meta.json for its seed and episodes, or nothing if it moved or is unreadable."""
     try:
@@ -167,6 +191,7 @@ def write_report(paths: list[Path], out: Path) -> list[Path]:
         crossplay_section(report, results.episodes)
     if results.curves is not None or results.final is not None:
         disruption_section(report, results.curves, results.final)
+    claims_section(report, results)
     if results.training is not None:
         report.sections.append("## Training\n")
         report.figure(figures.training_curves(results.training, out / "training_curves"), "Training curves",

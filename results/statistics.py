@@ -90,6 +90,48 @@ def crossed_mean(values: np.ndarray) -> Estimate:
     return Estimate(point, float(low), float(high))
 
 
+def crossed_difference(x: np.ndarray, y: np.ndarray, own_axes: int = 1) -> Estimate:
+    """mean(x) - mean(y) with a CONFIDENCE interval from the crossed bootstrap, for two designs that share some
+    factors. The first `own_axes` axes of x and of y are factors of their own (the seeds of two algorithms, say),
+    resampled independently for each; the remaining axes are shared (the same adversaries, the same
+    configurations: `x.shape[own_axes:] == y.shape[own_axes:]`) and every resample draws their levels once,
+    for both. NaN marks a combination not observed; a factor seen at one level is not resampled."""
+    x, y = np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)
+    if x.shape[own_axes:] != y.shape[own_axes:]:
+        raise ValueError(f"the shared factors differ in size: {x.shape[own_axes:]} and {y.shape[own_axes:]}")
+    present = [~np.isnan(v) for v in (x, y)]
+    if not all(p.any() for p in present):
+        raise ValueError("no observations to estimate from")
+    filled = [np.where(p, v, 0.0) for p, v in zip(present, (x, y), strict=True)]
+    point = float(filled[0].sum() / present[0].sum() - filled[1].sum() / present[1].sum())
+    # the factors: x's own, y's own, then the shared ones; each resampled if it has more than one level
+    factors = [(0, a) for a in range(own_axes)] + [(1, a) for a in range(own_axes)] + \
+        [(2, a) for a in range(own_axes, x.ndim)]
+    sizes = [(x if side != 1 else y).shape[axis] for side, axis in factors]
+    resampled = [k for k, size in enumerate(sizes) if size > 1]
+    if not resampled:
+        return Estimate(point, point, point)
+
+    def statistic(*indices: np.ndarray, axis: int = -1) -> np.ndarray:
+        batch = np.asarray(indices[0]).shape[0]
+        weights = [np.ones((batch, size)) for size in sizes]
+        for k, index in zip(resampled, indices, strict=True):
+            weights[k] = _counts(np.asarray(index, dtype=np.int64), sizes[k])
+        shared = weights[2 * own_axes:]
+        means = [_weighted_mean(filled[side], present[side].astype(np.float64),
+                                weights[side * own_axes:(side + 1) * own_axes] + shared) for side in (0, 1)]
+        return means[0] - means[1]
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", stats.DegenerateDataWarning)
+        result = stats.bootstrap(tuple(np.arange(sizes[k]) for k in resampled), statistic, n_resamples=RESAMPLES,
+                                 batch=BATCH, vectorized=True, method="percentile", confidence_level=CONFIDENCE,
+                                 rng=np.random.default_rng(SEED))
+    tail = (1 - CONFIDENCE) / 2 * 100
+    low, high = np.nanpercentile(result.bootstrap_distribution, [tail, 100 - tail])
+    return Estimate(point, float(low), float(high))
+
+
 def improvement_indicator(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     """x (Sx, ...) and y (Sy, ...) scores on the same tasks -> (Sx, Sy, ...) of 1[x > y] + 0.5 * 1[x = y]
     (NaN where either is missing); `crossed_mean` of it is the probability of improvement with its CI."""

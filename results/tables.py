@@ -26,7 +26,7 @@ def _ordered(frame: pd.DataFrame, algorithm_columns: list[str]) -> pd.DataFrame:
     return frame.iloc[order].reset_index(drop=True)
 
 
-def _cube(rows: pd.DataFrame, axes: list[str], value: str) -> np.ndarray:
+def factor_array(rows: pd.DataFrame, axes: list[str], value: str) -> np.ndarray:
     """A tidy frame -> an array with one axis per factor in `axes` (NaN where a combination is missing)."""
     series = rows.set_index(axes)[value]
     if series.index.has_duplicates:
@@ -45,7 +45,7 @@ def crossplay_matrix(episodes: pd.DataFrame) -> pd.DataFrame:
     seed x adversary seed x configuration, its CI, and the counts behind it."""
     rows = []
     for (env, normal, adversary), cell in episodes.groupby(["env", "normal_algo", "adversary_algo"]):
-        cube = _cube(cell, ["normal_sha256", "adversary_sha256", "config"], "normal_reward")
+        cube = factor_array(cell, ["normal_sha256", "adversary_sha256", "config"], "normal_reward")
         rows.append({"env": env, "normal_algo": normal, "adversary_algo": adversary,
                      **_columns("normal_reward", crossed_mean(cube)),
                      "normal_seeds": cube.shape[0], "adversary_seeds": cube.shape[1], "configs": cube.shape[2],
@@ -65,7 +65,7 @@ def normalised_scores(episodes: pd.DataFrame) -> pd.DataFrame:
         normal = games.drop_duplicates("normal_sha256").set_index("normal_sha256")["normal_algo"].sort_index()
         adversary = games.drop_duplicates("adversary_sha256").set_index("adversary_sha256")["adversary_algo"]
         adversary = adversary.sort_index()
-        cube = _cube(games, ["normal_sha256", "adversary_sha256", "config"], "normal_reward")
+        cube = factor_array(games, ["normal_sha256", "adversary_sha256", "config"], "normal_reward")
         score, low, high = normalised(cube, normal.map(normal_algos.index).to_numpy(),
                                       adversary.map(adversary_algos.index).to_numpy())
         means = games.groupby(["normal_algo", "adversary_algo"])["normal_reward"].mean()
@@ -85,8 +85,8 @@ def head_to_head(episodes: pd.DataFrame) -> pd.DataFrame:
     rows = []
     for env, games in episodes.groupby("env"):
         algos = algorithm_order(games["normal_algo"].unique())
-        cubes = {algo: _cube(games[games.normal_algo == algo], ["normal_sha256", "adversary_sha256", "config"],
-                             "normal_reward") for algo in algos}
+        cubes = {algo: factor_array(games[games.normal_algo == algo], ["normal_sha256", "adversary_sha256",
+                                                                        "config"], "normal_reward") for algo in algos}
         for i, x in enumerate(algos):
             for y in algos[i + 1:]:
                 estimate = crossed_mean(improvement_indicator(cubes[x], cubes[y]))
@@ -107,7 +107,7 @@ def disruption_robustness(final: pd.DataFrame) -> pd.DataFrame:
         entry: dict[str, object] = {"env": env, "victim_algo": victim}
         for column, name in (("initial_normal_reward", "initial"), ("final_normal_reward", "final"),
                              ("gap", "gap")):
-            entry.update(_columns(name, crossed_mean(_cube(runs, ["victim_sha256", "disruptor_seed"], column))))
+            entry.update(_columns(name, crossed_mean(factor_array(runs, ["victim_sha256", "disruptor_seed"], column))))
         entry.update({"victim_seeds": runs["victim_sha256"].nunique(),
                       "disruptor_seeds": runs["disruptor_seed"].nunique(), "runs": len(runs),
                       "episodes": int(runs["episodes"].max())})
@@ -120,7 +120,7 @@ def curve_bands(curves: pd.DataFrame) -> pd.DataFrame:
     over victim seeds x disruptor seeds (runs that stopped early drop out of later points)."""
     rows = []
     for (env, victim, episode), points in curves.groupby(["env", "victim_algo", "episode"]):
-        estimate = crossed_mean(_cube(points, ["victim_sha256", "disruptor_seed"], "normal_reward"))
+        estimate = crossed_mean(factor_array(points, ["victim_sha256", "disruptor_seed"], "normal_reward"))
         rows.append({"env": env, "victim_algo": victim, "episode": episode, "mean": estimate.value,
                      "low": estimate.low, "high": estimate.high, "runs": len(points)})
     return pd.DataFrame(rows)

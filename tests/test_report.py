@@ -53,6 +53,11 @@ def test_a_full_report(tmp_path) -> None:
         assert needed in report
     scores = pd.read_csv(tmp_path / "report" / "normalised_scores.csv")
     assert set(scores.groupby("env").score.min()) == {0.0} and set(scores.groupby("env").score.max()) == {1.0}
+    # the synthetic results follow the paper's pattern: its Figure 2 and Figure 3 findings hold, claim by claim
+    assert "## The paper's findings, claim by claim" in report
+    verdicts = pd.read_csv(tmp_path / "report" / "claims.csv")
+    assert set(verdicts.finding.str[:8]) == {"Figure 2", "Figure 3"} and set(verdicts.verdict) == {"holds"}
+    assert {"claim_comparisons.csv", "claims.tex"} <= names
 
 
 def test_reports_are_deterministic_and_work_on_partial_runs(tmp_path) -> None:

@@ -13,6 +13,7 @@ from results.statistics import (
     SEED,
     _counts,
     _weighted_mean,
+    crossed_difference,
     crossed_mean,
     improvement_indicator,
     normalised_scores,
@@ -97,3 +98,30 @@ def test_normalised_scores_resample_the_extremes_too() -> None:
     assert np.all(high - low < 0.05)  # tiny noise: tight intervals
     same = normalised_scores(rng.normal(size=(6, 6, 50)), groups, groups)
     assert np.all(same[1] >= 0) and np.all(same[2] <= 1) and np.all(same[2] - same[1] > 0.5)
+
+
+def test_a_difference_shares_the_shared_factors() -> None:
+    """x and y over the same adversaries and configurations, each with its own seeds: the shared effects cancel
+    in the difference, so its interval covers the true gap and is far narrower than the one that would treat
+    the shared factors as separate draws for x and y (own_axes=3), which still covers it."""
+    rng = np.random.default_rng(4)
+    shared = rng.normal(size=(1, 6, 1)) * 3 + rng.normal(size=(1, 1, 200)) * 3  # adversary and config effects
+    hits, widths = 0, []
+    for _ in range(40):
+        x = 0.5 + shared + rng.normal(size=(5, 1, 1)) * 0.3 + rng.normal(size=(5, 6, 200))
+        y = shared + rng.normal(size=(4, 1, 1)) * 0.3 + rng.normal(size=(4, 6, 200))
+        paired = crossed_difference(x, y)
+        assert paired.value == pytest.approx(x.mean() - y.mean())
+        hits += paired.low <= 0.5 <= paired.high
+        widths.append(paired.high - paired.low)
+    separate = crossed_difference(x, y, own_axes=3)
+    assert separate.low <= 0.5 <= separate.high
+    assert hits / 40 >= 0.85 and np.mean(widths) < 0.3 * (separate.high - separate.low)
+
+
+def test_a_difference_leaves_out_missing_combinations() -> None:
+    x, y = np.array([[1.0, np.nan], [3.0, 5.0]]), np.array([[0.0, 2.0]])
+    estimate = crossed_difference(x, y)
+    assert estimate.value == pytest.approx(3.0 - 1.0)
+    with pytest.raises(ValueError, match="shared factors differ"):
+        crossed_difference(x, np.zeros((2, 3)))

@@ -1,0 +1,130 @@
+"""The paper's findings as comparisons with intervals, decided by the rule of `results/reference/PLAN.md`.
+
+Each comparison is a difference of two mean normal-team returns that the finding says is positive, with a 95%
+interval from `statistics.crossed_difference` (seeds of each side resampled on their own, the adversaries and
+configurations the two sides share resampled once for both). A comparison *holds* when its interval lies above
+zero, *fails* when it lies below, and is *undecided* otherwise; a finding holds in a scenario when all its
+comparisons hold, fails when one fails, and is undecided otherwise.
+
+- Figure 2 (M3DDPG paper): among the four cells of M3DDPG / MADDPG normal teams x adversaries, the highest is
+  M3DDPG normal vs MADDPG adversary, the lowest MADDPG normal vs M3DDPG adversary.
+- Figure 3: M3DDPG normal teams keep a higher return than MADDPG ones against disruptive adversaries, at the end
+  of disruption and averaged over the learning curve (per disruptor run, then over runs).
+- The MADDPG paper: MADDPG teams beat DDPG teams against the same opponents, as normal team (a higher return
+  against the same adversaries) and as adversary (a lower return for the same normal teams).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+from results.statistics import Estimate, crossed_difference
+from results.tables import factor_array
+
+MA, MINIMAX, DDPG = "maddpg", "m3ddpg", "ddpg"
+
+
+@dataclass(frozen=True)
+class Comparison:
+    finding: str
+    env: str
+    what: str  # the difference, in words: "<first> minus <second>"
+    estimate: Estimate
+
+    @property
+    def verdict(self) -> str:
+        if self.estimate.low > 0:
+            return "holds"
+        return "fails" if self.estimate.high < 0 else "undecided"
+
+
+def _cell(games: pd.DataFrame, normal: str | None, adversary: str | None, by_adversary: bool = False) -> np.ndarray:
+    """Normal returns (normal checkpoints, adversary checkpoints, configurations) of one cell (None: every
+    algorithm), or with the first two axes swapped when the comparison shares the normal checkpoints."""
+    keep = pd.Series(True, index=games.index)
+    if normal is not None:
+        keep &= games.normal_algo == normal
+    if adversary is not None:
+        keep &= games.adversary_algo == adversary
+    values = factor_array(games[keep], ["normal_sha256", "adversary_sha256", "config"], "normal_reward")
+    return values.transpose(1, 0, 2) if by_adversary else values
+
+
+def figure2(episodes: pd.DataFrame) -> list[Comparison]:
+    comparisons = []
+    for env, games in episodes.groupby("env"):
+        if not {MA, MINIMAX} <= set(games.normal_algo) or not {MA, MINIMAX} <= set(games.adversary_algo):
+            continue
+        pairs = [  # (finding, first cell, second cell, which checkpoints they share)
+            ("Figure 2: Minimax vs MA is the highest", (MINIMAX, MA), (MA, MA), "adversaries"),
+            ("Figure 2: Minimax vs MA is the highest", (MINIMAX, MA), (MINIMAX, MINIMAX), "normal teams"),
+            ("Figure 2: Minimax vs MA is the highest", (MINIMAX, MA), (MA, MINIMAX), ""),
+            ("Figure 2: MA vs Minimax is the lowest", (MA, MA), (MA, MINIMAX), "normal teams"),
+            ("Figure 2: MA vs Minimax is the lowest", (MINIMAX, MINIMAX), (MA, MINIMAX), "adversaries"),
+            ("Figure 2: MA vs Minimax is the lowest", (MINIMAX, MA), (MA, MINIMAX), ""),
+        ]
+        for finding, first, second, shared in pairs:
+            swap = shared == "normal teams"
+            x, y = _cell(games, *first, by_adversary=swap), _cell(games, *second, by_adversary=swap)
+            estimate = crossed_difference(x, y, own_axes=1 if shared else 2)
+            comparisons.append(Comparison(finding, str(env), f"{first[0]} vs {first[1]} minus {second[0]} vs "
+                                                             f"{second[1]}", estimate))
+    return comparisons
+
+
+def maddpg_over_ddpg(episodes: pd.DataFrame) -> list[Comparison]:
+    comparisons = []
+    finding = "MADDPG beats DDPG head to head"
+    for env, games in episodes.groupby("env"):
+        if {MA, DDPG} <= set(games.normal_algo):
+            estimate = crossed_difference(_cell(games, MA, None), _cell(games, DDPG, None))
+            comparisons.append(Comparison(finding, str(env), "MADDPG normal minus DDPG normal, same adversaries",
+                                          estimate))
+        if {MA, DDPG} <= set(games.adversary_algo):
+            estimate = crossed_difference(_cell(games, None, DDPG, by_adversary=True),
+                                          _cell(games, None, MA, by_adversary=True))
+            comparisons.append(Comparison(finding, str(env), "normal return against DDPG minus against MADDPG "
+                                                             "adversaries, same normal teams", estimate))
+    return comparisons
+
+
+def _per_run(frame: pd.DataFrame, value: str) -> dict[str, np.ndarray]:
+    """Per victim algorithm: (victim checkpoints, disruptor seeds) of `value`."""
+    return {algo: factor_array(runs, ["victim_sha256", "disruptor_seed"], value)
+            for algo, runs in frame.groupby("victim_algo")}
+
+
+def figure3(final: pd.DataFrame, curves: pd.DataFrame) -> list[Comparison]:
+    comparisons = []
+    averaged = curves.groupby(["env", "victim_sha256", "victim_algo", "disruptor_seed"], as_index=False)[
+        "normal_reward"].mean()
+    finding = "Figure 3: Minimax keeps a higher return against disruptive adversaries"
+    for env in sorted(set(final.env)):
+        for what, runs, value in (("at the end", final[final.env == env], "final_normal_reward"),
+                                  ("averaged over the curve", averaged[averaged.env == env], "normal_reward")):
+            per_run = _per_run(runs, value)
+            if {MA, MINIMAX} <= set(per_run):
+                estimate = crossed_difference(per_run[MINIMAX], per_run[MA], own_axes=2)
+                comparisons.append(Comparison(finding, env, f"Minimax minus MA victims, {what}", estimate))
+    return comparisons
+
+
+def comparison_table(comparisons: list[Comparison]) -> pd.DataFrame:
+    return pd.DataFrame([{"finding": c.finding, "env": c.env, "comparison": c.what, "difference": c.estimate.value,
+                          "difference_low": c.estimate.low, "difference_high": c.estimate.high,
+                          "verdict": c.verdict} for c in comparisons])
+
+
+def verdicts(comparisons: list[Comparison]) -> pd.DataFrame:
+    """Per finding and scenario: holds if all its comparisons hold, fails if one fails, else undecided."""
+    table = comparison_table(comparisons)
+    if table.empty:
+        return pd.DataFrame(columns=["finding", "env", "verdict"])
+
+    def decide(group: pd.Series) -> str:
+        return "fails" if (group == "fails").any() else "holds" if (group == "holds").all() else "undecided"
+
+    return table.groupby(["finding", "env"], sort=False)["verdict"].agg(decide).reset_index()

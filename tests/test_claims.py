@@ -1,0 +1,87 @@
+"""The paper's findings decided from synthetic results whose answer is known: each holds, fails or stays
+undecided as built, and the comparisons pair what the two sides share."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+from results.claims import comparison_table, figure2, figure3, maddpg_over_ddpg, verdicts
+
+ALGOS = ("maddpg", "m3ddpg", "ddpg")
+
+
+def episodes(normal_skill: dict[str, float], adversary_skill: dict[str, float], seeds: int = 3, configs: int = 60,
+             noise: float = 1.0, seed: int = 0, seed_effect: float = 0.2, adversary_effect: float | None = None,
+             config_effect: float = 3.0) -> pd.DataFrame:
+    """Cross-play episodes: return = normal skill - adversary skill + seed effects + configuration effect +
+    noise, every normal checkpoint against every adversary checkpoint."""
+    rng = np.random.default_rng(seed)
+    config_effects = rng.normal(size=configs) * config_effect
+    rows = []
+    normals = [(a, s, rng.normal() * seed_effect) for a in normal_skill for s in range(seeds)]
+    a_scale = seed_effect if adversary_effect is None else adversary_effect
+    adversaries = [(a, s, rng.normal() * a_scale) for a in adversary_skill for s in range(seeds)]
+    for n_algo, n_seed, n_effect in normals:
+        for a_algo, a_seed, a_effect in adversaries:
+            returns = (normal_skill[n_algo] - adversary_skill[a_algo] + n_effect - a_effect + config_effects
+                       + rng.normal(size=configs) * noise)
+            rows += [{"env": "keep-away", "normal_algo": n_algo, "adversary_algo": a_algo,
+                      "normal_sha256": f"{n_algo}{n_seed}", "adversary_sha256": f"{a_algo}{a_seed}", "config": c,
+                      "normal_reward": r} for c, r in enumerate(returns)]
+    return pd.DataFrame(rows)
+
+
+def decided(comparisons) -> dict[str, str]:
+    table = verdicts(comparisons)
+    return dict(zip(table.finding, table.verdict, strict=True))
+
+
+def test_figure2_holds_fails_or_is_undecided_as_built() -> None:
+    strong = episodes({"maddpg": 0.0, "m3ddpg": 1.0}, {"maddpg": 0.0, "m3ddpg": 1.0})
+    assert set(decided(figure2(strong)).values()) == {"holds"}
+    reversed_ = episodes({"maddpg": 1.0, "m3ddpg": 0.0}, {"maddpg": 1.0, "m3ddpg": 0.0})
+    assert set(decided(figure2(reversed_)).values()) == {"fails"}
+    equal = episodes({"maddpg": 0.0, "m3ddpg": 0.0}, {"maddpg": 0.0, "m3ddpg": 0.0}, seed=1)
+    assert set(decided(figure2(equal)).values()) == {"undecided"}
+
+
+def test_figure2_pairs_what_the_cells_share() -> None:
+    """Large effects of the configurations, of the adversary checkpoints or of the normal ones cancel in a
+    difference between cells that share them: a 0.3 gap is resolved although each cell's own interval is several
+    times wider."""
+    gap = {"maddpg": 0.0, "m3ddpg": 0.3}
+    cases = {  # the comparison, and a dataset whose large effects are the ones it shares
+        "m3ddpg vs maddpg minus maddpg vs maddpg": {"seed_effect": 0.02, "adversary_effect": 2.0},
+        "m3ddpg vs maddpg minus m3ddpg vs m3ddpg": {"seed_effect": 2.0, "adversary_effect": 0.02},
+        "m3ddpg vs maddpg minus maddpg vs m3ddpg": {"seed_effect": 0.02, "adversary_effect": 0.02},
+    }
+    for comparison, effects in cases.items():
+        data = episodes(gap, gap, seeds=4, configs=400, noise=0.5, **effects)
+        row = comparison_table(figure2(data)).drop_duplicates("comparison").set_index("comparison").loc[comparison]
+        assert row.verdict == "holds" and row.difference_high - row.difference_low < 0.3, comparison
+        assert abs(row.difference - 0.3 * (2 if comparison.endswith("maddpg vs m3ddpg") else 1)) < 0.1
+
+
+def test_maddpg_over_ddpg_in_both_roles() -> None:
+    data = episodes({"maddpg": 1.0, "ddpg": 0.0, "m3ddpg": 1.0}, {"maddpg": 1.0, "ddpg": 0.0, "m3ddpg": 1.0})
+    table = comparison_table(maddpg_over_ddpg(data))
+    assert list(table.verdict) == ["holds", "holds"] and np.allclose(table.difference, 1.0, atol=0.4)
+    weak = episodes({"maddpg": 0.0, "ddpg": 1.0}, {"maddpg": 1.0, "ddpg": 0.0})
+    assert list(comparison_table(maddpg_over_ddpg(weak)).verdict) == ["fails", "holds"]
+
+
+def test_figure3_at_the_end_and_over_the_curve() -> None:
+    rng = np.random.default_rng(3)
+    final, curves = [], []
+    for algo, level in (("m3ddpg", -5.0), ("maddpg", -8.0)):
+        for victim in range(3):
+            for seed in range(3):
+                end = level + rng.normal() * 0.5
+                final.append({"env": "keep-away", "victim_sha256": f"{algo}{victim}", "victim_algo": algo,
+                              "disruptor_seed": seed, "final_normal_reward": end})
+                curves += [{"env": "keep-away", "victim_sha256": f"{algo}{victim}", "victim_algo": algo,
+                            "disruptor_seed": seed, "episode": e, "normal_reward": end + 2.0 - e / 1000}
+                           for e in range(0, 2001, 1000)]
+    table = comparison_table(figure3(pd.DataFrame(final), pd.DataFrame(curves)))
+    assert list(table.verdict) == ["holds", "holds"] and np.allclose(table.difference, 3.0, atol=0.8)
