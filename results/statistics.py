@@ -197,6 +197,6 @@ def normalised_scores(values: np.ndarray, normal_groups: np.ndarray, adversary_g
         warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN cells
         result = stats.bootstrap(data, statistic, n_resamples=RESAMPLES, batch=BATCH, vectorized=True,
                                  method="percentile", confidence_level=CONFIDENCE, rng=np.random.default_rng(SEED))
-    tail = (1 - CONFIDENCE) / 2 * 100
-    low, high = np.nanpercentile(result.bootstrap_distribution, [tail, 100 - tail], axis=-1)
+        tail = (1 - CONFIDENCE) / 2 * 100  # a scenario with one algorithm-level cell has no scores: NaN, quietly
+        low, high = np.nanpercentile(result.bootstrap_distribution, [tail, 100 - tail], axis=-1)
     return point.reshape(shape), low.reshape(shape), high.reshape(shape)
