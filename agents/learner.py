@@ -27,8 +27,6 @@ from arena.settings import setting
 
 ALGORITHMS = ("maddpg", "m3ddpg", "ddpg")
 MAAL_VARIANTS = ("paper", "reference-code")
-
-
 TARGET_INITS = ("independent", "copy")
 
 
@@ -43,28 +41,28 @@ class Hyperparameters:
     gamma: float = setting(0.95, "Discount factor.")
     batch_size: int = setting(1024, "Minibatch size per learner and update round.")
     buffer_size: int = setting(1_000_000, "Replay capacity in transitions.")
-    learning_starts: int = setting(1024 * 25, "Transitions stored before the first update round (the "
-                                                     "released code: batch size x 25).")
+    learning_starts: int = setting(1024 * 25, "Transitions stored before the first update round (the released "
+                                              "code: batch size x 25).")
     update_every: int = setting(100, "Transitions per update round.")
     tau: float = setting(0.01, "Polyak rate of the target networks.")
     grad_clip: float = setting(0.5, "Gradient-norm clip per agent and variable.")
     actor_reg: float = setting(1e-3, "Weight of mean(logits^2) in the actor loss.")
     hidden: tuple[int, ...] = setting((64, 64), "Hidden layer sizes (ReLU), comma-separated.")
-    target_init: str = setting("independent", "Target networks: 'independent' (their own random "
-                                                      "initialisation, moved only by Polyak averaging, as in "
-                                                      "both released code bases) or 'copy' (start as copies).")
-    alpha: float = setting(0.01, "MAAL rate for opponents. The paper picks it from the grid 0.1, 0.01, "
-                                        "0.001 per scenario and states no default; 0.01 is the grid's middle. "
-                                        "The released code's default (--adv-eps) is 0.001.")
-    alpha_team: float = setting(1e-5, "MAAL rate for teammates (the released code's --adv-eps-s). In "
-                                             "the released code it has no effect: it only enters the actor's "
-                                             "perturbed Q, which its actor loss ignores.")
-    maal_variant: str = setting("paper", "'paper' (Eqs. 13-14) or 'reference-code' (the released code: "
-                                                "the actor ignores its perturbed Q; the critic target perturbs "
-                                                "every other agent with alpha). The released code exactly: "
-                                                "--maal-variant reference-code --alpha 0.001.")
-    maal_steps: int = setting(1, "Normalised gradient steps of alpha/K in MAAL's inner minimisation; 1 "
-                                        "is the paper.")
+    target_init: str = setting("independent", "Target networks: 'independent' (their own random initialisation, "
+                                              "moved only by Polyak averaging, as in both released code bases) "
+                                              "or 'copy' (start as copies).")
+    alpha: float = setting(0.01, "MAAL rate for opponents. The paper picks it from the grid 0.1, 0.01, 0.001 per "
+                                 "scenario and states no default; 0.01 is the grid's middle. The released code's "
+                                 "default (--adv-eps) is 0.001.")
+    alpha_team: float = setting(1e-5, "MAAL rate for teammates (the released code's --adv-eps-s). In the released "
+                                      "code it has no effect: it only enters the actor's perturbed Q, which its "
+                                      "actor loss ignores.")
+    maal_variant: str = setting("paper", "'paper' (Eqs. 13-14) or 'reference-code' (the released code: the actor "
+                                         "ignores its perturbed Q; the critic target perturbs every other agent "
+                                         "with alpha). The released code exactly: --maal-variant reference-code "
+                                         "--alpha 0.001.")
+    maal_steps: int = setting(1, "Normalised gradient steps of alpha/K in MAAL's inner minimisation; 1 is the "
+                                 "paper.")
 
     def __post_init__(self) -> None:
         positive = ("lr_actor", "lr_critic", "batch_size", "buffer_size", "update_every", "maal_steps")
