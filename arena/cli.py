@@ -28,8 +28,8 @@ EnvsOption = Annotated[
     str, typer.Option("--envs", help="'all' or a comma-separated list of scenario names or mpe2 ids.")]
 PopulationOption = Annotated[
     list[Path] | None,
-    typer.Option("--population", help="A checkpoint directory or a folder searched for them; repeatable. "
-                                      "Default: the shipped zoo (agents/zoo).")]
+    typer.Option("--population", help="A checkpoint directory or a folder searched for them, or 'zoo' (the shipped "
+                                      "zoo, the default) or 'random' (uniformly random teams); repeatable.")]
 ReportOption = Annotated[bool, typer.Option(help="Write the tables, figures and REPORT.md into OUT/report.")]
 # the settings dataclasses whose fields are options, imported when a command is built, not with this module
 TRAIN_CONFIG, HYPERPARAMETERS = "agents.training:TrainConfig", "agents.learner:Hyperparameters"

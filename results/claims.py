@@ -12,6 +12,9 @@ comparisons hold, fails when one fails, and is undecided otherwise.
   of disruption and averaged over the learning curve (per disruptor run, then over runs).
 - The MADDPG paper: MADDPG teams beat DDPG teams against the same opponents, as normal team (a higher return
   against the same adversaries) and as adversary (a lower return for the same normal teams).
+- Sanity: every trained checkpoint's normal team beats a team of uniformly random actions against the same
+  trained adversaries, and its adversary holds the same trained normal teams lower than a random adversary
+  does (when the cross-play includes the `random` population).
 """
 
 from __future__ import annotations
@@ -24,7 +27,7 @@ import pandas as pd
 from results.statistics import Estimate, crossed_difference
 from results.tables import factor_array
 
-MA, MINIMAX, DDPG = "maddpg", "m3ddpg", "ddpg"
+MA, MINIMAX, DDPG, RANDOM = "maddpg", "m3ddpg", "ddpg", "random"
 
 
 @dataclass(frozen=True)
@@ -41,14 +44,14 @@ class Comparison:
         return "fails" if self.estimate.high < 0 else "undecided"
 
 
-def _cell(games: pd.DataFrame, normal: str | None, adversary: str | None, by_adversary: bool = False) -> np.ndarray:
-    """Normal returns (normal checkpoints, adversary checkpoints, configurations) of one cell (None: every
-    algorithm), or with the first two axes swapped when the comparison shares the normal checkpoints."""
+def _cell(games: pd.DataFrame, normal: str | None, adversary: str | None, by_adversary: bool = False,
+          column: str = "algo") -> np.ndarray:
+    """Normal returns (normal checkpoints, adversary checkpoints, configurations) of one cell (None: every trained
+    team; `column` "checkpoint" selects one checkpoint instead of an algorithm), or with the first two axes
+    swapped when the comparison shares the normal checkpoints."""
     keep = pd.Series(True, index=games.index)
-    if normal is not None:
-        keep &= games.normal_algo == normal
-    if adversary is not None:
-        keep &= games.adversary_algo == adversary
+    for side, wanted in (("normal", normal), ("adversary", adversary)):
+        keep &= games[f"{side}_{column}"] == wanted if wanted is not None else games[f"{side}_algo"] != RANDOM
     values = factor_array(games[keep], ["normal_sha256", "adversary_sha256", "config"], "normal_reward")
     return values.transpose(1, 0, 2) if by_adversary else values
 
@@ -88,6 +91,26 @@ def maddpg_over_ddpg(episodes: pd.DataFrame) -> list[Comparison]:
                                           _cell(games, None, MA, by_adversary=True))
             comparisons.append(Comparison(finding, str(env), "normal return against DDPG minus against MADDPG "
                                                              "adversaries, same normal teams", estimate))
+    return comparisons
+
+
+def beats_random(episodes: pd.DataFrame) -> list[Comparison]:
+    comparisons = []
+    finding = "Sanity: every team beats random actions"
+    for env, games in episodes.groupby("env"):
+        if RANDOM not in set(games.normal_algo) or RANDOM not in set(games.adversary_algo):
+            continue
+        trained = games[games.normal_algo != RANDOM]
+        for checkpoint in sorted(set(trained.normal_checkpoint)):
+            estimate = crossed_difference(_cell(games, checkpoint, None, column="checkpoint"),
+                                          _cell(games, RANDOM, None))
+            comparisons.append(Comparison(finding, str(env), f"{checkpoint} normal minus random normal, same "
+                                                             "adversaries", estimate))
+        for checkpoint in sorted(set(games[games.adversary_algo != RANDOM].adversary_checkpoint)):
+            estimate = crossed_difference(_cell(games, None, RANDOM, by_adversary=True),
+                                          _cell(games, None, checkpoint, by_adversary=True, column="checkpoint"))
+            comparisons.append(Comparison(finding, str(env), f"normal return against a random adversary minus "
+                                                             f"against {checkpoint}, same normal teams", estimate))
     return comparisons
 
 

@@ -9,8 +9,9 @@ from __future__ import annotations
 from collections.abc import Iterable
 from typing import Any
 
-ALGORITHM_LABELS = {"m3ddpg": "Minimax", "maddpg": "MA", "ddpg": "DDPG"}
+ALGORITHM_LABELS = {"m3ddpg": "Minimax", "maddpg": "MA", "ddpg": "DDPG", "random": "Random"}
 ALGORITHMS = list(ALGORITHM_LABELS)  # the known algorithms, in plotting order
+BASELINES = ("random",)  # untrained teams (agents.baselines): in tables beside the trained ones, not normalised
 
 SCENARIO_LABELS = {
     "covert-communication": "Covert communication",

@@ -109,7 +109,8 @@ def claims_section(report: Report, results: Results) -> None:
     """The paper's findings, comparison by comparison, decided by their intervals (`results.claims`)."""
     comparisons = []
     if results.episodes is not None:
-        comparisons += claims.figure2(results.episodes) + claims.maddpg_over_ddpg(results.episodes)
+        comparisons += (claims.figure2(results.episodes) + claims.maddpg_over_ddpg(results.episodes)
+                        + claims.beats_random(results.episodes))
     if results.final is not None and results.curves is not None:
         comparisons += claims.figure3(results.final, results.curves)
     if not comparisons:

@@ -12,7 +12,7 @@ import numpy as np
 import pandas as pd
 
 from arena.files import write_csv, write_text
-from results.labels import algorithm_label, algorithm_order, scenario_label, scenario_order
+from results.labels import BASELINES, algorithm_label, algorithm_order, scenario_label, scenario_order
 from results.statistics import Estimate, crossed_mean, improvement_indicator
 from results.statistics import normalised_scores as normalised
 
@@ -57,9 +57,10 @@ def normalised_scores(episodes: pd.DataFrame) -> pd.DataFrame:
     """Figure 2's 0-1 scores: per scenario, (x - min) / (max - min) over the algorithm-level cells' mean normal
     rewards x, so each scenario spans exactly 0..1. Intervals come from `statistics.normalised_scores`, which
     recomputes the min and max in every resample: they stay in [0, 1] and widen when cells are hard to tell
-    apart."""
+    apart. Baseline teams (`random`) are left out: the scores compare trained teams, as the paper's figure does."""
     frames = []
-    for env, games in episodes.groupby("env"):
+    trained = ~episodes.normal_algo.isin(BASELINES) & ~episodes.adversary_algo.isin(BASELINES)
+    for env, games in episodes[trained].groupby("env"):
         normal_algos = algorithm_order(games["normal_algo"].unique())
         adversary_algos = algorithm_order(games["adversary_algo"].unique())
         normal = games.drop_duplicates("normal_sha256").set_index("normal_sha256")["normal_algo"].sort_index()

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from results.claims import comparison_table, figure2, figure3, maddpg_over_ddpg, verdicts
+from results.claims import beats_random, comparison_table, figure2, figure3, maddpg_over_ddpg, verdicts
 
 ALGOS = ("maddpg", "m3ddpg", "ddpg")
 
@@ -85,3 +85,25 @@ def test_figure3_at_the_end_and_over_the_curve() -> None:
                            for e in range(0, 2001, 1000)]
     table = comparison_table(figure3(pd.DataFrame(final), pd.DataFrame(curves)))
     assert list(table.verdict) == ["holds", "holds"] and np.allclose(table.difference, 3.0, atol=0.8)
+
+
+def test_every_team_beats_random_actions_or_is_named() -> None:
+    """With the `random` population in the cross-play, each trained checkpoint is compared with the random team
+    against the same partners, in both roles; a checkpoint no better than random is the one that fails."""
+    data = episodes({"maddpg": 1.0, "m3ddpg": 1.0, "random": 0.0}, {"maddpg": 1.0, "m3ddpg": 1.0, "random": 0.0})
+    data = data[~((data.normal_algo == "random") & (data.normal_sha256 != "random0"))
+                & ~((data.adversary_algo == "random") & (data.adversary_sha256 != "random0"))]
+    data = data.assign(normal_checkpoint=data.normal_sha256, adversary_checkpoint=data.adversary_sha256)
+    table = comparison_table(beats_random(data))
+    assert len(table) == 2 * 6 and set(table.verdict) == {"holds"}  # six trained checkpoints, two roles
+    weak = data.copy()
+    as_random = weak.normal_checkpoint == "maddpg0"  # plays like the random team, up to noise
+    random_rows = weak[weak.normal_checkpoint == "random0"].set_index(["adversary_checkpoint", "config"])
+    keys = pd.MultiIndex.from_frame(weak.loc[as_random, ["adversary_checkpoint", "config"]])
+    noise = np.random.default_rng(5).normal(size=int(as_random.sum()))
+    weak.loc[as_random, "normal_reward"] = random_rows.normal_reward.reindex(keys).to_numpy() + noise
+    weak.loc[weak.normal_checkpoint == "maddpg1", "normal_reward"] -= 2.0  # worse than random
+    verdict = comparison_table(beats_random(weak)).set_index("comparison").verdict
+    assert verdict["maddpg0 normal minus random normal, same adversaries"] == "undecided"
+    assert verdict["maddpg1 normal minus random normal, same adversaries"] == "fails"
+    assert decided(beats_random(weak)) == {"Sanity: every team beats random actions": "fails"}

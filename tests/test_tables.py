@@ -44,7 +44,10 @@ def test_crossplay_matrix_means_counts_and_order() -> None:
 
 
 def test_normalised_scores_span_zero_to_one_per_scenario() -> None:
-    scores = tables.normalised_scores(synthetic_episodes(PAPER))
+    baseline = {(env, a, b): -20.0 for env in ("keep-away", "predator-prey") for a, b in
+                (("random", "maddpg"), ("maddpg", "random"), ("random", "random"))}
+    scores = tables.normalised_scores(synthetic_episodes({**PAPER, **baseline}))  # random teams are left out
+    assert "random" not in set(scores.normal_algo) | set(scores.adversary_algo)
     by_cell = {(r.env, r.normal_algo, r.adversary_algo): r.score for r in scores.itertuples()}
     assert by_cell[("keep-away", "m3ddpg", "maddpg")] == pytest.approx(1.0)
     assert by_cell[("keep-away", "maddpg", "m3ddpg")] == pytest.approx(0.0)

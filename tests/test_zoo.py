@@ -10,15 +10,17 @@ from dataclasses import replace
 
 import pandas as pd
 import pytest
+import torch
 from typer.testing import CliRunner
 
+from agents.baselines import random_checkpoint
 from agents.learner import Hyperparameters
 from agents.model_zoo import ZOO_DIR, ZooError, add_member, member_dir, read_manifest, verify, write_manifest
 from agents.training import TrainConfig, train
 from arena.cli import app
 from tournaments import crossplay
 from tournaments.evaluation import EvaluationSettings
-from tournaments.population import default_population
+from tournaments.population import default_population, teams
 from tournaments.scheduling import Execution
 from tournaments.zoo_training import (
     ALPHA_GRID,
@@ -147,6 +149,22 @@ def test_a_small_build_end_to_end(tmp_path) -> None:
     # a population from the zoo is its members, never the alpha-selection runs
     assert sorted(p.relative_to(zoo).as_posix() for p in default_population(zoo)) == [
         "keep-away/ddpg/seed-0", "keep-away/m3ddpg/seed-0", "keep-away/maddpg/seed-0"]
+
+
+def test_named_populations_zoo_and_random() -> None:
+    """`--population zoo` is the shipped zoo's members (what no --population means), `random` a team of
+    uniformly random actions per scenario: zero weights, so zero logits, under the algorithm name `random`."""
+    members = teams(["zoo", "random"], ["keep-away"])["keep-away"]
+    listed = [e for e in read_manifest(ZOO_DIR) if e.purpose == "zoo" and e.env == "keep-away"]
+    assert [m.label for m in members[:-1]] == [str(ZOO_DIR / e.path) for e in listed]
+    assert [m.label for m in teams([], ["keep-away"])["keep-away"]] == [m.label for m in members[:-1]]
+    baseline = members[-1]
+    assert (baseline.label, baseline.algorithm("normal"), baseline.algorithm("adversary")) == (
+        "random/keep-away", "random", "random")
+    obs = {agent: torch.randn(7, dim) for agent, dim in zip(baseline.checkpoint.spec.agents,
+                                                            baseline.checkpoint.spec.obs_dims, strict=True)}
+    assert torch.equal(baseline.team("normal").logits(obs), torch.zeros(1, 7, 5))
+    assert random_checkpoint("keep-away").sha256 == baseline.sha256  # the same weights, the same hash
 
 
 def test_the_shipped_zoo_plays_a_few_configurations(tmp_path) -> None:

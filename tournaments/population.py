@@ -15,6 +15,7 @@ from pathlib import Path
 
 import torch
 
+from agents.baselines import RANDOM, random_checkpoint
 from agents.checkpoint import META, WEIGHTS, Checkpoint, CheckpointError, load_checkpoint
 from agents.learner import ALGORITHMS
 from agents.model_zoo import ZOO_DIR, ZooError
@@ -23,6 +24,7 @@ from agents.policy import TeamPolicy
 from arena.scenarios import NAMES
 
 SKIPPED_FOLDERS = {"intermediate"}
+ZOO = "zoo"  # the name of the shipped zoo's members as a population path
 
 
 class PopulationError(ValueError):
@@ -72,23 +74,31 @@ def find_checkpoints(path: Path) -> list[Path]:
     return found
 
 
-def load_population(paths: Sequence[str | Path]) -> list[Member]:
+def load_population(paths: Sequence[str | Path], scenarios: Iterable[str] = NAMES) -> list[Member]:
     """Every checkpoint under `paths`, validated (CheckpointError naming the file otherwise), without repeats
     (the same weights under the same algorithm labels); disruptor checkpoints are kept only when named
-    directly."""
+    directly. Two names stand for populations of their own: `zoo`, the shipped zoo's members, and `random`, a
+    team of uniformly random actions for each of `scenarios` (`agents.baselines`); write ./zoo for a folder."""
     members: list[Member] = []
     seen: set[tuple[str, str, str, str]] = set()
+
+    def add(checkpoint: Checkpoint, label: str) -> None:
+        key = (checkpoint.spec.name, checkpoint.sha256, checkpoint.algorithm("normal"),
+               checkpoint.algorithm("adversary"))
+        if key not in seen:
+            seen.add(key)
+            members.append(Member(checkpoint, label))
+
     for given in paths:
-        root = Path(given)
-        for directory in find_checkpoints(root):
-            checkpoint = load_checkpoint(directory)
-            if directory != root and "disruptor" in checkpoint.meta:
-                continue
-            key = (checkpoint.spec.name, checkpoint.sha256, checkpoint.algorithm("normal"),
-                   checkpoint.algorithm("adversary"))
-            if key not in seen:
-                seen.add(key)
-                members.append(Member(checkpoint, str(directory)))
+        if str(given) == RANDOM:
+            for scenario in scenarios:
+                add(random_checkpoint(scenario), f"{RANDOM}/{scenario}")
+            continue
+        for root in default_population() if str(given) == ZOO else [Path(given)]:
+            for directory in find_checkpoints(root):
+                checkpoint = load_checkpoint(directory)
+                if directory == root or "disruptor" not in checkpoint.meta:
+                    add(checkpoint, str(directory))
     return members
 
 
@@ -125,7 +135,8 @@ def require_teams(members: Sequence[Member], scenarios: Iterable[str]) -> dict[s
 def teams(paths: Sequence[str | Path], scenarios: Iterable[str]) -> dict[str, list[Member]]:
     """The population under `paths` (the shipped zoo if there are none), split by scenario; PopulationError or
     CheckpointError naming the bad path or file."""
-    return require_teams(load_population(paths or default_population()), scenarios)
+    scenarios = list(scenarios)
+    return require_teams(load_population(paths or [ZOO], scenarios), scenarios)
 
 
 def victims(victim: str, paths: Sequence[str | Path], scenarios: Sequence[str] | None = None) -> list[Member]:
