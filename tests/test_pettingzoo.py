@@ -2,13 +2,19 @@
 
 from __future__ import annotations
 
+import multiprocessing
+import pickle
+from typing import Any
+
 import numpy as np
 import pytest
+import torch
 from pettingzoo.test import parallel_api_test
 
 from arena.configs import load
-from arena.configs.reference import impose, mpe2_env
+from arena.configs.reference import impose, mpe2_env, read_world
 from arena.envs import to_pettingzoo
+from arena.envs.pettingzoo_view import PettingZooView
 from arena.scenarios import NAMES
 
 
@@ -45,3 +51,137 @@ def test_seeded_resets_repeat() -> None:
     again, _ = to_pettingzoo("predator-prey").reset(seed=3)
     for agent in first:
         np.testing.assert_array_equal(first[agent], again[agent])
+
+
+SEEDS = range(0, 3000, 15)  # 200 seeds per scenario, spread over and beyond the fixed sets' 0..2499
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_state_follows_mpe2(name: str) -> None:
+    """state() and state_space as mpe2's SimpleEnv defines them, over whole episodes under the same actions."""
+    view, reference = to_pettingzoo(name), mpe2_env(name)
+    space, expected_space = view.state_space, reference.state_space
+    assert (space.shape, space.dtype) == (expected_space.shape, expected_space.dtype)
+    np.testing.assert_array_equal(space.low, expected_space.low)
+    np.testing.assert_array_equal(space.high, expected_space.high)
+    rng = np.random.default_rng(1)
+    for seed in (0, 7, 2024):
+        view.reset(seed=seed)
+        reference.reset(seed=seed)
+        np.testing.assert_array_equal(view.state(), reference.state())
+        while reference.agents:
+            actions = {agent: rng.uniform(0, 1, view.action_space(agent).shape).astype(np.float32)
+                       for agent in view.agents}
+            view.step(actions)
+            reference.step(actions)
+            state = view.state()
+            assert state.dtype == np.float32 and state.shape == expected_space.shape
+            np.testing.assert_allclose(state, reference.state(), atol=1e-6)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_seeded_reset_is_mpe2s_world(name: str) -> None:
+    """reset(seed=s) draws mpe2's world for s, and unseeded resets after it continue mpe2's stream."""
+    view, reference = to_pettingzoo(name), mpe2_env(name)
+    for seed in SEEDS:
+        obs, _ = view.reset(seed=seed)
+        expected, _ = reference.reset(seed=seed)
+        for agent in view.possible_agents:
+            np.testing.assert_array_equal(obs[agent], expected[agent], err_msg=f"seed {seed}, {agent}")
+        # the whole world too: covert communication observes no positions
+        world, state = read_world(reference, name), view.env.state
+        assert state is not None
+        np.testing.assert_array_equal(state.agent_pos[..., 0].numpy(), world["agent_pos"])
+        np.testing.assert_array_equal(state.landmark_pos[..., 0].numpy(), world["landmark_pos"])
+        assert (int(state.goal[0]), int(state.key[0])) == (world["goal"], world["key"])
+    view.reset(seed=11)
+    reference.reset(seed=11)
+    for _ in range(5):
+        obs, _ = view.reset()
+        expected, _ = reference.reset()
+        for agent in view.possible_agents:
+            np.testing.assert_array_equal(obs[agent], expected[agent])
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_seeded_episode_follows_mpe2(name: str) -> None:
+    view, reference = to_pettingzoo(name), mpe2_env(name)
+    rng = np.random.default_rng(2)
+    obs, _ = view.reset(seed=123)
+    expected, _ = reference.reset(seed=123)
+    while reference.agents:
+        for agent in view.possible_agents:
+            np.testing.assert_allclose(obs[agent], expected[agent], atol=1e-6)
+        actions = {agent: rng.uniform(0, 1, view.action_space(agent).shape).astype(np.float32)
+                   for agent in view.agents}
+        obs, rewards, _, truncations, _ = view.step(actions)
+        expected, expected_rewards, _, expected_truncations, _ = reference.step(actions)
+        assert truncations == expected_truncations
+        for agent in rewards:
+            assert rewards[agent] == pytest.approx(expected_rewards[agent], abs=1e-5)
+
+
+def _world(obs: dict[str, np.ndarray]) -> bytes:
+    return b"".join(value.tobytes() for value in obs.values())
+
+
+def test_pickled_copies_draw_their_own_worlds() -> None:
+    """SuperSuit copies envs by pickling: unseeded copies must not share a stream, seeded ones must repeat."""
+    env = to_pettingzoo("predator-prey")
+    env.reset()
+    copies = [pickle.loads(pickle.dumps(env)) for _ in range(4)]
+    assert len({_world(copy.reset()[0]) for copy in copies}) == 4
+    assert len({_world(copy.reset()[0]) for copy in copies}) == 4  # and their later draws too
+    assert len({_world(copy.reset(seed=5)[0]) for copy in copies}) == 1
+    seeded = to_pettingzoo("predator-prey")
+    seeded.reset(seed=9)
+    copies = [pickle.loads(pickle.dumps(seeded)) for _ in range(4)]
+    assert len({_world(copy.reset()[0]) for copy in copies}) == 1  # seeded alike by the user: the same stream
+
+
+def _child_world(env: PettingZooView, queue: Any) -> None:
+    queue.put(_world(env.reset()[0]))
+
+
+def test_forked_copies_draw_their_own_worlds() -> None:
+    env = to_pettingzoo("keep-away")
+    context = multiprocessing.get_context("fork")
+    queue = context.Queue()
+    children = [context.Process(target=_child_world, args=(env, queue)) for _ in range(3)]
+    for child in children:
+        child.start()
+    worlds = {queue.get(timeout=60) for _ in children}
+    for child in children:
+        child.join(timeout=60)
+    worlds.add(_world(env.reset()[0]))
+    assert len(worlds) == 4
+
+
+def test_unseeded_resets_ignore_torch_generator() -> None:
+    """Unseeded views take OS entropy as mpe2 does, and never draw from (or move) the engine's torch generator."""
+    torch.manual_seed(0)
+    first = to_pettingzoo("physical-deception")
+    torch.manual_seed(0)
+    second = to_pettingzoo("physical-deception")
+    assert _world(first.reset()[0]) != _world(second.reset()[0])
+    before = first.env.generator.get_state()
+    first.reset(seed=1)
+    first.reset()
+    assert torch.equal(first.env.generator.get_state(), before)
+
+
+def test_render_raises_clearly() -> None:
+    with pytest.raises(NotImplementedError, match="render"):
+        to_pettingzoo("keep-away").render()
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_seed_i_is_configuration_i(name: str) -> None:
+    view, configs = to_pettingzoo(name), load(name)
+    for i in range(0, len(configs), 50):
+        view.reset(seed=i)
+        state = view.env.state
+        assert state is not None
+        np.testing.assert_array_equal(state.agent_pos[..., 0].numpy(), configs.agent_pos[i])
+        np.testing.assert_array_equal(state.landmark_pos[..., 0].numpy(), configs.landmark_pos[i])
+        assert (int(state.goal[0]), int(state.key[0])) == (configs.goal[i], configs.key[i])

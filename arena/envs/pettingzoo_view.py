@@ -1,12 +1,16 @@
 """A PettingZoo ParallelEnv over a one-world BatchedEnv, so the engine stands in wherever mpe2's env is used.
 
 Observations are float32 numpy arrays and rewards Python floats, as mpe2 returns them; agents leave
-`env.agents` when the episode is truncated after `max_cycles` steps.
+`env.agents` when the episode is truncated after `max_cycles` steps. Worlds are drawn as mpe2's
+`SimpleEnv.reset` draws them (`mpe2._mpe_utils.simple_env`, the scenarios' `reset_world`), with the view's own
+numpy generator, so `reset(seed=s)` is mpe2's world for seed `s` and the batched env's torch generator, which
+training draws from, is never touched.
 """
 
 from __future__ import annotations
 
 import functools
+import os
 from typing import Any
 
 import numpy as np
@@ -14,11 +18,18 @@ import torch
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
+from arena.configs import ConfigSet
 from arena.envs import BatchedEnv
 
 
+def _generator(seed: int | None) -> np.random.Generator:
+    # what gymnasium.utils.seeding.np_random builds, which mpe2's SimpleEnv._seed uses: PCG64 over a SeedSequence,
+    # whose entropy comes from the OS when the seed is None
+    return np.random.Generator(np.random.PCG64(np.random.SeedSequence(seed)))
+
+
 class PettingZooView(ParallelEnv):
-    def __init__(self, env: BatchedEnv) -> None:
+    def __init__(self, env: BatchedEnv, seed: int | None = None) -> None:
         if env.num_envs != 1:
             raise ValueError("a PettingZoo view wraps a single world (num_envs=1)")
         self.env = env
@@ -26,6 +37,38 @@ class PettingZooView(ParallelEnv):
         self.possible_agents = list(env.agents)
         self.agents: list[str] = []
         self.render_mode = None
+        self.state_space = spaces.Box(-np.float32(np.inf), np.float32(np.inf), (sum(env.obs_dims.values()),),
+                                      dtype=np.float32)
+        self._seed(seed)
+        # mpe2's constructor draws a world too, so state() works before the first reset
+        self._obs = self._numpy_obs(self.env.reset(self._draw()))
+
+    def _seed(self, seed: int | None) -> None:
+        self.np_random = _generator(seed)
+        # an entropy-seeded stream is private to this process and this copy: see _own_stream
+        self._user_seeded = seed is not None
+        self._pid = os.getpid()
+
+    def _own_stream(self) -> None:
+        """Give a forked or unpickled copy of an unseeded view fresh OS entropy, so copies never share worlds."""
+        if not self._user_seeded and self._pid != os.getpid():
+            self._seed(None)
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        if not self._user_seeded:  # pickle.loads(pickle.dumps(env)) is how SuperSuit copies envs
+            self._seed(None)
+
+    def _draw(self) -> ConfigSet:
+        """One world with mpe2's reset_world draws in its order: goal, key (crypto), agents, then landmarks."""
+        spec, rng = self.env.spec, self.np_random
+        goal = int(rng.integers(spec.num_landmarks)) if spec.has_goal else -1
+        key = int(rng.integers(spec.num_landmarks)) if spec.has_key else -1
+        agent_pos = np.stack([rng.uniform(-1, 1, 2) for _ in range(spec.num_agents)])
+        r = spec.landmark_range
+        landmark_pos = np.stack([rng.uniform(-r, r, 2) for _ in range(spec.num_landmarks)])
+        return ConfigSet(spec.name, agent_pos[None], landmark_pos[None], np.array([goal]), np.array([key]),
+                         np.array([-1]))
 
     @functools.cache  # noqa: B019 (one view per env; the API test wants the same object)
     def observation_space(self, agent: str) -> spaces.Box:
@@ -36,12 +79,16 @@ class PettingZooView(ParallelEnv):
         return spaces.Box(0.0, 1.0, (self.env.act_dims[agent],), dtype=np.float32)
 
     def reset(self, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[dict, dict]:
+        """mpe2's world for `seed`; without one, the next draw of the view's stream (options={"configs": c}
+        starts from a ConfigSet of one configuration instead)."""
         if seed is not None:
-            self.env.generator.manual_seed(seed)
+            self._seed(seed)
+        else:
+            self._own_stream()
         configs = (options or {}).get("configs")
-        obs = self.env.reset(configs)
+        self._obs = self._numpy_obs(self.env.reset(configs if configs is not None else self._draw()))
         self.agents = list(self.possible_agents)
-        return self._numpy_obs(obs), {agent: {} for agent in self.agents}
+        return dict(self._obs), {agent: {} for agent in self.agents}
 
     def step(self, actions: dict[str, Any]) -> tuple[dict, dict, dict, dict, dict]:
         if not self.agents:
@@ -52,7 +99,7 @@ class PettingZooView(ParallelEnv):
         batched = {agent: torch.as_tensor(np.asarray(actions[agent], dtype=np.float64), device=self.env.device)[None]
                    for agent in self.agents}
         step = self.env.step(batched)
-        obs = self._numpy_obs(step.obs)
+        self._obs = self._numpy_obs(step.obs)
         rewards = {agent: float(reward[0]) for agent, reward in step.rewards.items()}
         truncated = bool(step.truncated[0])
         terminations = dict.fromkeys(self.agents, False)
@@ -60,13 +107,18 @@ class PettingZooView(ParallelEnv):
         infos: dict[str, dict[str, Any]] = {agent: {} for agent in self.agents}
         if truncated:
             self.agents = []
-        return obs, rewards, terminations, truncations, infos
+        return dict(self._obs), rewards, terminations, truncations, infos
+
+    def state(self) -> np.ndarray:
+        """mpe2's global state: every agent's float32 observation, concatenated in `possible_agents` order."""
+        return np.concatenate([self._obs[agent] for agent in self.possible_agents])
 
     def _numpy_obs(self, obs: dict[str, torch.Tensor]) -> dict[str, np.ndarray]:
         return {agent: value[0].cpu().numpy().astype(np.float32) for agent, value in obs.items()}
 
     def render(self) -> None:
-        raise NotImplementedError("the batched engine does not render; use mpe2 with arena.configs.reference.impose")
+        raise NotImplementedError("the PettingZoo view does not render yet; use mpe2 with "
+                                  "arena.configs.reference.impose")
 
     def close(self) -> None:
         pass
