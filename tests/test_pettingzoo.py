@@ -170,9 +170,35 @@ def test_unseeded_resets_ignore_torch_generator() -> None:
     assert torch.equal(first.env.generator.get_state(), before)
 
 
-def test_render_raises_clearly() -> None:
-    with pytest.raises(NotImplementedError, match="render"):
-        to_pettingzoo("keep-away").render()
+@pytest.mark.parametrize("name", NAMES)
+def test_frames_are_mpe2s(name: str) -> None:
+    """rgb_array frames of a seeded episode against mpe2's own (measured: no pixel differs)."""
+    view, reference = to_pettingzoo(name, render_mode="rgb_array"), mpe2_env(name, render_mode="rgb_array")
+    assert view.metadata["render_modes"] == reference.metadata["render_modes"]
+    assert view.metadata["render_fps"] == reference.metadata["render_fps"]
+    rng = np.random.default_rng(3)
+    view.reset(seed=31)
+    reference.reset(seed=31)
+    while True:
+        frame, expected = view.render(), reference.render()
+        assert frame.shape == expected.shape == (700, 700, 3) and frame.dtype == expected.dtype == np.uint8
+        assert np.any(frame != expected, axis=-1).mean() <= 1e-4  # 49 pixels of 490,000
+        if not reference.agents:
+            break
+        actions = {agent: rng.uniform(0, 1, view.action_space(agent).shape).astype(np.float32)
+                   for agent in view.agents}
+        view.step(actions)
+        reference.step(actions)
+    copy = pickle.loads(pickle.dumps(view))  # SuperSuit's copies of a rendering view render too
+    assert copy.render().shape == (700, 700, 3)
+    view.close()
+
+
+def test_render_modes() -> None:
+    with pytest.warns(UserWarning, match="render mode"):  # as mpe2: a warning and no frame
+        assert to_pettingzoo("keep-away").render() is None
+    with pytest.raises(ValueError, match="render_mode"):
+        to_pettingzoo("keep-away", render_mode="ansi")
 
 
 @pytest.mark.parametrize("name", NAMES)

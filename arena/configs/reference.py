@@ -18,10 +18,10 @@ from arena.configs import FIELDS, MANIFEST, SET_SIZE, ConfigSet, data_dir
 from arena.scenarios import NAMES, get
 
 
-def mpe2_env(name: str, max_cycles: int = 25) -> Any:
+def mpe2_env(name: str, max_cycles: int = 25, render_mode: str | None = None) -> Any:
     """mpe2's PettingZoo ParallelEnv for a scenario, with continuous actions as the paper uses."""
     module = importlib.import_module(get(name).mpe2_module)
-    return module.parallel_env(continuous_actions=True, max_cycles=max_cycles)
+    return module.parallel_env(continuous_actions=True, max_cycles=max_cycles, render_mode=render_mode)
 
 
 def _identity_index(items: list[Any], target: Any) -> int:

@@ -229,16 +229,16 @@ def make(scenario: str, num_envs: int = 1, profile: str | Profile = "mpe2", dtyp
 
 
 def to_pettingzoo(scenario: str, profile: str | Profile = "mpe2", seed: int | None = None,
-                  device: str | torch.device = "cpu") -> PettingZooView:
+                  device: str | torch.device = "cpu", render_mode: str | None = None) -> PettingZooView:
     """A single-env PettingZoo ParallelEnv view of the batched engine, in float64 like mpe2's worlds.
 
     `seed` seeds the view's own numpy stream of worlds (None: OS entropy, as mpe2's env); `reset(seed=s)` gives
-    mpe2's world for seed `s` whatever it is.
+    mpe2's world for seed `s` whatever it is. `render_mode` is mpe2's ("rgb_array" or "human").
     """
     from arena.envs.pettingzoo_view import PettingZooView
 
     return PettingZooView(make(scenario, 1, profile=profile, dtype=torch.float64, device=device, seed=seed),
-                          seed=seed)
+                          seed=seed, render_mode=render_mode)
 
 
 __all__ = ["MAX_CYCLES", "BatchedEnv", "Step", "make", "to_pettingzoo"]

@@ -4,7 +4,8 @@ Observations are float32 numpy arrays and rewards Python floats, as mpe2 returns
 `env.agents` when the episode is truncated after `max_cycles` steps. Worlds are drawn as mpe2's
 `SimpleEnv.reset` draws them (`mpe2._mpe_utils.simple_env`, the scenarios' `reset_world`), with the view's own
 numpy generator, so `reset(seed=s)` is mpe2's world for seed `s` and the batched env's torch generator, which
-training draws from, is never touched.
+training draws from, is never touched. Frames are drawn by mpe2's own renderer (`SimpleEnv.draw`) on an mpe2 env
+that is handed the view's world, so they are mpe2's frames; mpe2 and pygame load only when a view renders.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ import functools
 import os
 from typing import Any
 
+import gymnasium
 import numpy as np
 import torch
 from gymnasium import spaces
@@ -28,20 +30,28 @@ def _generator(seed: int | None) -> np.random.Generator:
     return np.random.Generator(np.random.PCG64(np.random.SeedSequence(seed)))
 
 
+RENDER_MODES = ("human", "rgb_array")  # and 10 fps: mpe2's SimpleEnv.metadata
+
+
 class PettingZooView(ParallelEnv):
-    def __init__(self, env: BatchedEnv, seed: int | None = None) -> None:
+    def __init__(self, env: BatchedEnv, seed: int | None = None, render_mode: str | None = None) -> None:
         if env.num_envs != 1:
             raise ValueError("a PettingZoo view wraps a single world (num_envs=1)")
+        if render_mode is not None and render_mode not in RENDER_MODES:
+            raise ValueError(f"render_mode must be None or one of {list(RENDER_MODES)}, got {render_mode!r}")
         self.env = env
-        self.metadata = {"render_modes": [], "is_parallelizable": True, "name": f"arena-{env.name}"}
+        self.metadata = {"render_modes": list(RENDER_MODES), "is_parallelizable": True, "render_fps": 10,
+                         "name": f"arena-{env.name}"}
         self.possible_agents = list(env.agents)
         self.agents: list[str] = []
-        self.render_mode = None
+        self.render_mode = render_mode
+        self._renderer: Any = None
         self.state_space = spaces.Box(-np.float32(np.inf), np.float32(np.inf), (sum(env.obs_dims.values()),),
                                       dtype=np.float32)
         self._seed(seed)
         # mpe2's constructor draws a world too, so state() works before the first reset
         self._obs = self._numpy_obs(self.env.reset(self._draw()))
+        self._cam_range = self._max_abs_pos()
 
     def _seed(self, seed: int | None) -> None:
         self.np_random = _generator(seed)
@@ -87,6 +97,7 @@ class PettingZooView(ParallelEnv):
             self._own_stream()
         configs = (options or {}).get("configs")
         self._obs = self._numpy_obs(self.env.reset(configs if configs is not None else self._draw()))
+        self._cam_range = self._max_abs_pos()  # mpe2 zooms relative to the start world's extent
         self.agents = list(self.possible_agents)
         return dict(self._obs), {agent: {} for agent in self.agents}
 
@@ -116,9 +127,33 @@ class PettingZooView(ParallelEnv):
     def _numpy_obs(self, obs: dict[str, torch.Tensor]) -> dict[str, np.ndarray]:
         return {agent: value[0].cpu().numpy().astype(np.float32) for agent, value in obs.items()}
 
-    def render(self) -> None:
-        raise NotImplementedError("the PettingZoo view does not render yet; use mpe2 with "
-                                  "arena.configs.reference.impose")
+    def _max_abs_pos(self) -> float:
+        state = self.env.state
+        assert state is not None
+        return float(max(state.agent_pos.abs().max(), state.landmark_pos.abs().max()))
+
+    def render(self) -> np.ndarray | None:
+        """mpe2's frame of the current world: (700, 700, 3) uint8 for "rgb_array", a window for "human"."""
+        if self.render_mode is None:
+            gymnasium.logger.warn("You are calling render method without specifying any render mode.")
+            return None
+        from arena.configs.reference import impose, mpe2_env
+
+        if self._renderer is None:
+            self._renderer = mpe2_env(self.env.name, render_mode=self.render_mode)
+        state = self.env.state
+        assert state is not None
+        world = ConfigSet(self.env.name, state.agent_pos.permute(2, 0, 1).cpu().numpy(),
+                          state.landmark_pos.permute(2, 0, 1).cpu().numpy(), state.goal.cpu().numpy(),
+                          state.key.cpu().numpy(), np.array([-1]))
+        impose(self._renderer, world, 0)  # positions, goal, key and the colours that follow from them
+        raw = self._renderer.unwrapped
+        for agent, comm in zip(raw.world.agents, state.comm[..., 0].cpu().numpy(), strict=True):
+            agent.state.c = comm.copy()  # the messages mpe2 writes on the frame
+        raw.original_cam_range = self._cam_range
+        return raw.render()
 
     def close(self) -> None:
-        pass
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
