@@ -168,13 +168,15 @@ def test_named_populations_zoo_and_random() -> None:
 
 
 def test_the_shipped_zoo_plays_a_few_configurations(tmp_path) -> None:
-    """`arena crossplay` on the shipped zoo (its default population), on four configurations per cell."""
+    """`arena crossplay` on members of the shipped zoo (two per scenario, to keep the suite fast: a cell always
+    steps the full block of worlds), on four configurations per cell."""
     entries = [e for e in read_manifest(ZOO_DIR) if e.purpose == "zoo"]
     assert entries, "the shipped zoo lists no members"
     scenarios = sorted({e.env for e in entries})
-    outcome = crossplay.run(scenarios, [], EvaluationSettings(count=4), tmp_path / "xp",
-                            Execution(jobs=1, cache=tmp_path / "cache"))
-    per_scenario = pd.Series([e.env for e in entries]).value_counts()
+    chosen = [e for s in scenarios for e in [x for x in entries if x.env == s][:2]]
+    outcome = crossplay.run(scenarios, [member_dir(ZOO_DIR, e.path) for e in chosen], EvaluationSettings(count=4),
+                            tmp_path / "xp", Execution(jobs=1, cache=tmp_path / "cache"))
+    per_scenario = pd.Series([e.env for e in chosen]).value_counts()
     assert outcome.cells == sum(count**2 for count in per_scenario)  # every normal team x every adversary
     episodes = pd.read_csv(tmp_path / "xp" / "episodes.csv")
     assert len(episodes) == 4 * outcome.cells and episodes.normal_reward.notna().all()
