@@ -1,10 +1,11 @@
 """Baseline teams that were never trained, as checkpoints the arena plays like any other.
 
 `random_checkpoint(scenario)`: every actor's weights and biases are zero, so every logit is 0 and the team's
-actions are Gumbel-softmax samples of the uniform distribution, uniformly random actions in the policies' own
-action space (and softmax(0), the centre of the action simplex, under `--deterministic`). Its agents' algorithm
-is `random`, so tables and figures show it beside the trained teams. It lives in memory only; its hash is that of
-the weights it would write.
+actions are Gumbel-softmax samples at zero logits: random actions in the policies' own action space, from the
+sampler the trained teams use (not uniform on the simplex), and softmax(0), the simplex's centre, under
+`--deterministic`. Its agents' algorithm
+is `random`, so tables and figures show it beside the trained teams. It lives in memory only (the checkpoint
+loader accepts trained algorithms only); its hash is that of the weights it would write.
 """
 
 from __future__ import annotations

@@ -65,6 +65,8 @@ COLUMNS = tuple(field.name for field in fields(Entry))
 
 
 def _parse(row: dict[str, str], where: str) -> Entry:
+    if None in row or None in row.values():  # csv.DictReader's marks of extra and missing fields
+        raise ZooError(f"{where}: a row has {len(COLUMNS)} fields, {','.join(COLUMNS)}")
     try:
         entry = Entry(env=row["env"], algo=row["algo"], seed=int(row["seed"]),
                       alpha=float(row["alpha"]) if row["alpha"] else None, episodes=int(row["episodes"]),
@@ -177,6 +179,8 @@ def verify(zoo: Path = ZOO_DIR) -> list[str]:
     checks the weights against meta.json's hash), the manifest's sha256 is the weights' and every other field
     agrees with meta.json. And no member folder is missing from the manifest.
     """
+    if not (zoo / MANIFEST).is_file():
+        return [f"{zoo / MANIFEST}: no manifest (is {zoo} a model zoo?)"]
     try:
         entries = read_manifest(zoo)
     except ZooError as error:

@@ -4,7 +4,12 @@ Each comparison is a difference of two mean normal-team returns that the finding
 interval from `statistics.crossed_difference` (seeds of each side resampled on their own, the adversaries and
 configurations the two sides share resampled once for both). A comparison *holds* when its interval lies above
 zero, *fails* when it lies below, and is *undecided* otherwise; a finding holds in a scenario when all its
-comparisons hold, fails when one fails, and is undecided otherwise.
+comparisons hold, fails when one fails, and is undecided otherwise. A comparison with no interval (no factor
+observed at two levels: NaN bounds) is undecided.
+
+Assumption: a checkpoint's normal team and its adversary are resampled as separate draws, although one training
+run produced both; where a comparison sets a run's normal team against its own adversary's opponents, the
+covariance this ignores can make its interval too narrow.
 
 - Figure 2 (M3DDPG paper): among the four cells of M3DDPG / MADDPG normal teams x adversaries, the highest is
   M3DDPG normal vs MADDPG adversary, the lowest MADDPG normal vs M3DDPG adversary.
@@ -12,7 +17,7 @@ comparisons hold, fails when one fails, and is undecided otherwise.
   of disruption and averaged over the learning curve (per disruptor run, then over runs).
 - The MADDPG paper: MADDPG teams beat DDPG teams against the same opponents, as normal team (a higher return
   against the same adversaries) and as adversary (a lower return for the same normal teams).
-- Sanity: every trained checkpoint's normal team beats a team of uniformly random actions against the same
+- Sanity: every trained checkpoint's normal team beats a team of random actions (zero logits) against the same
   trained adversaries, and its adversary holds the same trained normal teams lower than a random adversary
   does (when the cross-play includes the `random` population).
 """

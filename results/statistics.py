@@ -95,7 +95,8 @@ def crossed_difference(x: np.ndarray, y: np.ndarray, own_axes: int = 1) -> Estim
     factors. The first `own_axes` axes of x and of y are factors of their own (the seeds of two algorithms, say),
     resampled independently for each; the remaining axes are shared (the same adversaries, the same
     configurations: `x.shape[own_axes:] == y.shape[own_axes:]`) and every resample draws their levels once,
-    for both. NaN marks a combination not observed; a factor seen at one level is not resampled."""
+    for both. NaN marks a combination not observed; a factor seen at one level is not resampled, and with no
+    factor left to resample the bounds are NaN."""
     x, y = np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)
     if x.shape[own_axes:] != y.shape[own_axes:]:
         raise ValueError(f"the shared factors differ in size: {x.shape[own_axes:]} and {y.shape[own_axes:]}")
@@ -109,8 +110,8 @@ def crossed_difference(x: np.ndarray, y: np.ndarray, own_axes: int = 1) -> Estim
         [(2, a) for a in range(own_axes, x.ndim)]
     sizes = [(x if side != 1 else y).shape[axis] for side, axis in factors]
     resampled = [k for k, size in enumerate(sizes) if size > 1]
-    if not resampled:
-        return Estimate(point, point, point)
+    if not resampled:  # a single observation per side: no interval, and nothing it could decide
+        return Estimate(point, float("nan"), float("nan"))
 
     def statistic(*indices: np.ndarray, axis: int = -1) -> np.ndarray:
         batch = np.asarray(indices[0]).shape[0]

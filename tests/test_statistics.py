@@ -125,3 +125,5 @@ def test_a_difference_leaves_out_missing_combinations() -> None:
     assert estimate.value == pytest.approx(3.0 - 1.0)
     with pytest.raises(ValueError, match="shared factors differ"):
         crossed_difference(x, np.zeros((2, 3)))
+    single = crossed_difference(np.array([[1.0]]), np.array([[0.25]]))  # nothing to resample: no interval
+    assert single.value == 0.75 and np.isnan(single.low) and np.isnan(single.high)

@@ -7,13 +7,14 @@ import csv
 import json
 import shutil
 from dataclasses import replace
+from pathlib import Path
 
 import pandas as pd
 import pytest
 import torch
 from typer.testing import CliRunner
 
-from agents.baselines import random_checkpoint
+from agents.checkpoint import save_tensors, sha256_file
 from agents.learner import Hyperparameters
 from agents.model_zoo import ZOO_DIR, ZooError, add_member, member_dir, read_manifest, verify, write_manifest
 from agents.training import TrainConfig, train
@@ -85,6 +86,10 @@ def test_manifest_paths_cannot_leave_the_zoo(tmp_path) -> None:
     with (zoo / "manifest.csv").open("a") as handle:
         handle.write("keep-away,td3,0,,40,mpe2,zoo,x,y,z,1.0,m\n")
     assert any("unknown" in problem for problem in verify(zoo))
+    write_manifest([entry], zoo)
+    with (zoo / "manifest.csv").open("a") as handle:
+        handle.write("keep-away,maddpg,1,,40\n")  # a row cut short
+    assert any("fields" in problem for problem in verify(zoo))
 
 
 def test_the_plan() -> None:
@@ -103,6 +108,11 @@ def test_the_plan() -> None:
         ZooPlan(selection_seeds=(0,))
     with pytest.raises(ValueError, match="held-out"):
         ZooPlan(selection_first_config=100)
+    for bad in ({"seeds": (0, 0)}, {"alpha_grid": (0.1, 0.1)}, {"seeds": ()}, {"algorithms": ("td3",)}):
+        with pytest.raises(ValueError):
+            ZooPlan(**bad)
+    with pytest.raises(ValueError, match="selection-configs"):
+        ZooPlan(selection_configs=5000)
 
 
 def test_the_selection_rule() -> None:
@@ -118,6 +128,9 @@ def test_the_selection_rule() -> None:
                       "normal_return": against}]
     chosen, scores = select_alpha(pd.DataFrame(rows))
     assert scores == {0.1: -0.5, 0.01: 3.5, 0.001: 3.5} and chosen == 0.001
+    rows[0]["normal_return"] = float("nan")  # a diverged selection run is an error, not a skipped alpha
+    with pytest.raises(ZooError, match="not all finite"):
+        select_alpha(pd.DataFrame(rows))
 
 
 def test_a_small_build_end_to_end(tmp_path) -> None:
@@ -151,7 +164,7 @@ def test_a_small_build_end_to_end(tmp_path) -> None:
         "keep-away/ddpg/seed-0", "keep-away/m3ddpg/seed-0", "keep-away/maddpg/seed-0"]
 
 
-def test_named_populations_zoo_and_random() -> None:
+def test_named_populations_zoo_and_random(tmp_path) -> None:
     """`--population zoo` is the shipped zoo's members (what no --population means), `random` a team of
     uniformly random actions per scenario: zero weights, so zero logits, under the algorithm name `random`."""
     members = teams(["zoo", "random"], ["keep-away"])["keep-away"]
@@ -164,7 +177,8 @@ def test_named_populations_zoo_and_random() -> None:
     obs = {agent: torch.randn(7, dim) for agent, dim in zip(baseline.checkpoint.spec.agents,
                                                             baseline.checkpoint.spec.obs_dims, strict=True)}
     assert torch.equal(baseline.team("normal").logits(obs), torch.zeros(1, 7, 5))
-    assert random_checkpoint("keep-away").sha256 == baseline.sha256  # the same weights, the same hash
+    save_tensors(Path(tmp_path) / "weights.safetensors", baseline.checkpoint.tensors)  # the hash of the weights
+    assert sha256_file(Path(tmp_path) / "weights.safetensors") == baseline.sha256  # it would write
 
 
 def test_the_shipped_zoo_plays_a_few_configurations(tmp_path) -> None:
@@ -193,3 +207,5 @@ def test_the_zoo_commands(tmp_path) -> None:
     (tmp_path / "zoo" / entry.path / "curve.csv").unlink()
     damaged = runner.invoke(app, ["zoo", "verify", "--zoo", str(tmp_path / "zoo")])
     assert damaged.exit_code == 1 and "holds" in damaged.output and "1 problem(s)" in damaged.output
+    missing = runner.invoke(app, ["zoo", "verify", "--zoo", str(tmp_path / "typo")])
+    assert missing.exit_code == 1 and "no manifest" in missing.output

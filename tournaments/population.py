@@ -78,7 +78,8 @@ def load_population(paths: Sequence[str | Path], scenarios: Iterable[str] = NAME
     """Every checkpoint under `paths`, validated (CheckpointError naming the file otherwise), without repeats
     (the same weights under the same algorithm labels); disruptor checkpoints are kept only when named
     directly. Two names stand for populations of their own: `zoo`, the shipped zoo's members, and `random`, a
-    team of uniformly random actions for each of `scenarios` (`agents.baselines`); write ./zoo for a folder."""
+    team of random actions for each of `scenarios` (`agents.baselines`); a folder of either name needs
+    its absolute path."""
     members: list[Member] = []
     seen: set[tuple[str, str, str, str]] = set()
 

@@ -5,8 +5,8 @@ runs in two stages:
 
 1. MADDPG and DDPG members, and the selection runs: M3DDPG on both sides for every alpha of the paper's grid
    {0.1, 0.01, 0.001}, with selection seeds that are not the zoo's;
-2. once a scenario's MADDPG members and selection runs are all in the zoo, its alpha is chosen (`select_alpha`),
-   and its M3DDPG members are trained with that alpha.
+2. once the first stage is done (every scenario's MADDPG members, selection runs and other algorithms'
+   members), each scenario's alpha is chosen (`select_alpha`) and its M3DDPG members are trained with it.
 
 The selection rule (`select_alpha`, written down before any selection run finished): each selection run plays
 against every MADDPG zoo member of its scenario, in both roles, on held-out configurations drawn exactly like
@@ -34,11 +34,11 @@ import numpy as np
 import pandas as pd
 
 from agents.checkpoint import load_checkpoint
-from agents.learner import Hyperparameters
-from agents.model_zoo import ZOO_DIR, Entry, add_member, member_dir, read_manifest
+from agents.learner import ALGORITHMS, Hyperparameters
+from agents.model_zoo import ZOO_DIR, Entry, ZooError, add_member, member_dir, read_manifest
 from agents.policy import TeamPolicy
 from agents.training import STATE, STATE_META, TrainConfig, train
-from arena.configs import ConfigSet
+from arena.configs import SET_SIZE, ConfigSet
 from arena.files import atomic_write_bytes, write_csv
 from arena.scenarios import NAMES
 from arena.settings import setting
@@ -69,9 +69,16 @@ class ZooPlan:
     profile: str = setting("mpe2", "World of training and selection: mpe2 or mpe-2018.")
 
     def __post_init__(self) -> None:
-        unknown = sorted(set(self.scenarios) - set(NAMES))
+        unknown = sorted(set(self.scenarios) - set(NAMES)) or sorted(set(self.algorithms) - set(ALGORITHMS))
         if unknown:
-            raise ValueError(f"unknown scenario {unknown[0]!r}; choose from {', '.join(NAMES)}")
+            raise ValueError(f"unknown scenario or algorithm {unknown[0]!r}; choose from {', '.join(NAMES)} and "
+                             f"{', '.join(ALGORITHMS)}")
+        for name in ("scenarios", "algorithms", "seeds", "alpha_grid", "selection_seeds"):
+            values = getattr(self, name)
+            if len(set(values)) != len(values) or (not values and name in ("scenarios", "algorithms", "seeds")):
+                raise ValueError(f"{name.replace('_', '-')} must list distinct values, got {values!r}")
+        if not all(alpha > 0 for alpha in self.alpha_grid) or not 1 <= self.selection_configs <= SET_SIZE:
+            raise ValueError(f"alphas must be positive and selection-configs between 1 and {SET_SIZE}")
         if "m3ddpg" in self.algorithms and ("maddpg" not in self.algorithms or not self.alpha_grid
                                             or not self.selection_seeds):
             raise ValueError("m3ddpg members need maddpg members, an alpha grid and selection seeds to choose alpha")
@@ -172,6 +179,10 @@ def selection_rows(scenario: str, plan: ZooPlan, entries: Sequence[Entry], zoo: 
 
 def select_alpha(rows: pd.DataFrame) -> tuple[float, dict[float, float]]:
     """The rule of the module docstring: (chosen alpha, every alpha's score)."""
+    if not np.isfinite(rows["normal_return"].to_numpy()).all():
+        bad = rows[~np.isfinite(rows["normal_return"].to_numpy())].iloc[0]
+        raise ZooError(f"selection returns are not all finite (alpha {bad.alpha:g}, selection seed "
+                       f"{bad.selection_seed}): a selection run diverged")
     per_run = rows.pivot_table(index=["alpha", "selection_seed"], columns="m3ddpg_role", values="normal_return",
                                aggfunc="mean")
     scores = (per_run["normal"] - per_run["adversary"]).groupby(level="alpha").mean()
