@@ -84,8 +84,9 @@ class ZooPlan:
             raise ValueError("m3ddpg members need maddpg members, an alpha grid and selection seeds to choose alpha")
         if set(self.seeds) & set(self.selection_seeds):
             raise ValueError("selection seeds must differ from the zoo's seeds")
-        if self.selection_first_config < 2500:
-            raise ValueError("held-out configurations must come from mpe2 seeds the fixed sets do not use (>= 2500)")
+        if self.selection_first_config < SET_SIZE:  # the fixed sets are mpe2 seeds 0 .. SET_SIZE - 1
+            raise ValueError(f"held-out configurations must come from mpe2 seeds the fixed sets do not use "
+                             f"(>= {SET_SIZE})")
         TrainConfig(self.scenarios[0], episodes=self.episodes, num_envs=self.num_envs, profile=self.profile)
 
     def as_dict(self) -> dict[str, object]:
