@@ -1,15 +1,13 @@
 """The paper's findings as comparisons with intervals, decided by the rule of `results/reference/PLAN.md`.
 
 Each comparison is a difference of two mean normal-team returns that the finding says is positive, with a 95%
-interval from `statistics.crossed_difference` (seeds of each side resampled on their own, the adversaries and
-configurations the two sides share resampled once for both). A comparison *holds* when its interval lies above
-zero, *fails* when it lies below, and is *undecided* otherwise; a finding holds in a scenario when all its
-comparisons hold, fails when one fails, and is undecided otherwise. A comparison with no interval (no factor
-observed at two levels: NaN bounds) is undecided.
-
-Assumption: a checkpoint's normal team and its adversary are resampled as separate draws, although one training
-run produced both; where a comparison sets a run's normal team against its own adversary's opponents, the
-covariance this ignores can make its interval too narrow.
+interval. Cross-play comparisons use `statistics.run_difference`: a resample draws training runs with replacement
+within each algorithm, and configurations, once for both sides of the difference, and a run's count weights both
+of the teams it produced (a zoo member's normal team and its adversary come from one run, so they are one draw).
+Disruption comparisons use `statistics.crossed_difference` over victims and disruptor seeds. A comparison *holds*
+when its interval lies above zero, *fails* when it lies below, and is *undecided* otherwise; a finding holds in a
+scenario when all its comparisons hold, fails when one fails, and is undecided otherwise. A comparison with no
+interval (nothing observed at two levels: NaN bounds) is undecided.
 
 - Figure 2 (M3DDPG paper): among the four cells of M3DDPG / MADDPG normal teams x adversaries, the highest is
   M3DDPG normal vs MADDPG adversary, the lowest MADDPG normal vs M3DDPG adversary.
@@ -29,6 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
+from results.runs import ScenarioRuns
 from results.statistics import Estimate, crossed_difference
 from results.tables import factor_array
 
@@ -49,35 +48,22 @@ class Comparison:
         return "fails" if self.estimate.high < 0 else "undecided"
 
 
-def _cell(games: pd.DataFrame, normal: str | None, adversary: str | None, by_adversary: bool = False,
-          column: str = "algo") -> np.ndarray:
-    """Normal returns (normal checkpoints, adversary checkpoints, configurations) of one cell (None: every trained
-    team; `column` "checkpoint" selects one checkpoint instead of an algorithm), or with the first two axes
-    swapped when the comparison shares the normal checkpoints."""
-    keep = pd.Series(True, index=games.index)
-    for side, wanted in (("normal", normal), ("adversary", adversary)):
-        keep &= games[f"{side}_{column}"] == wanted if wanted is not None else games[f"{side}_algo"] != RANDOM
-    values = factor_array(games[keep], ["normal_sha256", "adversary_sha256", "config"], "normal_reward")
-    return values.transpose(1, 0, 2) if by_adversary else values
-
-
 def figure2(episodes: pd.DataFrame) -> list[Comparison]:
     comparisons = []
-    for env, games in episodes.groupby("env"):
-        if not {MA, MINIMAX} <= set(games.normal_algo) or not {MA, MINIMAX} <= set(games.adversary_algo):
+    for env, frame in episodes.groupby("env"):
+        if not {MA, MINIMAX} <= set(frame.normal_algo) or not {MA, MINIMAX} <= set(frame.adversary_algo):
             continue
-        pairs = [  # (finding, first cell, second cell, which checkpoints they share)
-            ("Figure 2: Minimax vs MA is the highest", (MINIMAX, MA), (MA, MA), "adversaries"),
-            ("Figure 2: Minimax vs MA is the highest", (MINIMAX, MA), (MINIMAX, MINIMAX), "normal teams"),
-            ("Figure 2: Minimax vs MA is the highest", (MINIMAX, MA), (MA, MINIMAX), ""),
-            ("Figure 2: MA vs Minimax is the lowest", (MA, MA), (MA, MINIMAX), "normal teams"),
-            ("Figure 2: MA vs Minimax is the lowest", (MINIMAX, MINIMAX), (MA, MINIMAX), "adversaries"),
-            ("Figure 2: MA vs Minimax is the lowest", (MINIMAX, MA), (MA, MINIMAX), ""),
+        games = ScenarioRuns(frame)
+        pairs = [  # (finding, the cell claimed higher, the cell claimed lower)
+            ("Figure 2: Minimax vs MA is the highest", (MINIMAX, MA), (MA, MA)),
+            ("Figure 2: Minimax vs MA is the highest", (MINIMAX, MA), (MINIMAX, MINIMAX)),
+            ("Figure 2: Minimax vs MA is the highest", (MINIMAX, MA), (MA, MINIMAX)),
+            ("Figure 2: MA vs Minimax is the lowest", (MA, MA), (MA, MINIMAX)),
+            ("Figure 2: MA vs Minimax is the lowest", (MINIMAX, MINIMAX), (MA, MINIMAX)),
+            ("Figure 2: MA vs Minimax is the lowest", (MINIMAX, MA), (MA, MINIMAX)),
         ]
-        for finding, first, second, shared in pairs:
-            swap = shared == "normal teams"
-            x, y = _cell(games, *first, by_adversary=swap), _cell(games, *second, by_adversary=swap)
-            estimate = crossed_difference(x, y, own_axes=1 if shared else 2)
+        for finding, first, second in pairs:
+            estimate = games.difference(games.cell(*first), games.cell(*second))
             comparisons.append(Comparison(finding, str(env), f"{first[0]} vs {first[1]} minus {second[0]} vs "
                                                              f"{second[1]}", estimate))
     return comparisons
@@ -86,14 +72,14 @@ def figure2(episodes: pd.DataFrame) -> list[Comparison]:
 def maddpg_over_ddpg(episodes: pd.DataFrame) -> list[Comparison]:
     comparisons = []
     finding = "MADDPG beats DDPG head to head"
-    for env, games in episodes.groupby("env"):
-        if {MA, DDPG} <= set(games.normal_algo):
-            estimate = crossed_difference(_cell(games, MA, None), _cell(games, DDPG, None))
+    for env, frame in episodes.groupby("env"):
+        games = ScenarioRuns(frame)
+        if {MA, DDPG} <= set(frame.normal_algo):
+            estimate = games.difference(games.cell(MA, None), games.cell(DDPG, None))
             comparisons.append(Comparison(finding, str(env), "MADDPG normal minus DDPG normal, same adversaries",
                                           estimate))
-        if {MA, DDPG} <= set(games.adversary_algo):
-            estimate = crossed_difference(_cell(games, None, DDPG, by_adversary=True),
-                                          _cell(games, None, MA, by_adversary=True))
+        if {MA, DDPG} <= set(frame.adversary_algo):
+            estimate = games.difference(games.cell(None, DDPG), games.cell(None, MA))
             comparisons.append(Comparison(finding, str(env), "normal return against DDPG minus against MADDPG "
                                                              "adversaries, same normal teams", estimate))
     return comparisons
@@ -102,18 +88,17 @@ def maddpg_over_ddpg(episodes: pd.DataFrame) -> list[Comparison]:
 def beats_random(episodes: pd.DataFrame) -> list[Comparison]:
     comparisons = []
     finding = "Sanity: every team beats random actions"
-    for env, games in episodes.groupby("env"):
-        if RANDOM not in set(games.normal_algo) or RANDOM not in set(games.adversary_algo):
+    for env, frame in episodes.groupby("env"):
+        if RANDOM not in set(frame.normal_algo) or RANDOM not in set(frame.adversary_algo):
             continue
-        trained = games[games.normal_algo != RANDOM]
-        for checkpoint in sorted(set(trained.normal_checkpoint)):
-            estimate = crossed_difference(_cell(games, checkpoint, None, column="checkpoint"),
-                                          _cell(games, RANDOM, None))
+        games = ScenarioRuns(frame)
+        for checkpoint in sorted(set(frame[frame.normal_algo != RANDOM].normal_checkpoint)):
+            estimate = games.difference(games.cell(checkpoint, None, column="checkpoint"), games.cell(RANDOM, None))
             comparisons.append(Comparison(finding, str(env), f"{checkpoint} normal minus random normal, same "
                                                              "adversaries", estimate))
-        for checkpoint in sorted(set(games[games.adversary_algo != RANDOM].adversary_checkpoint)):
-            estimate = crossed_difference(_cell(games, None, RANDOM, by_adversary=True),
-                                          _cell(games, None, checkpoint, by_adversary=True, column="checkpoint"))
+        for checkpoint in sorted(set(frame[frame.adversary_algo != RANDOM].adversary_checkpoint)):
+            estimate = games.difference(games.cell(None, RANDOM),
+                                        games.cell(None, checkpoint, column="checkpoint"))
             comparisons.append(Comparison(finding, str(env), f"normal return against a random adversary minus "
                                                              f"against {checkpoint}, same normal teams", estimate))
     return comparisons

@@ -18,6 +18,7 @@ a Y seed and over shared adversaries and configurations, of 1[x > y] + 0.5 * 1[x
 from __future__ import annotations
 
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -133,6 +134,95 @@ def crossed_difference(x: np.ndarray, y: np.ndarray, own_axes: int = 1) -> Estim
     return Estimate(point, float(low), float(high))
 
 
+@dataclass(frozen=True)
+class Cell:
+    """Normal-team returns (normal teams, adversary teams, configurations), NaN where not observed, with the
+    training run that produced each normal team and each adversary team (indices into a `RunDesign`)."""
+    values: np.ndarray
+    normal_runs: np.ndarray
+    adversary_runs: np.ndarray
+
+
+@dataclass(frozen=True)
+class RunDesign:
+    """The random factors of a cross-play whose teams come from training runs that each gave both a normal and an
+    adversary team: the runs, in strata (an algorithm's runs are draws from one distribution; a stratum of one run,
+    like the random team, is fixed), and the configurations. A resample draws runs with replacement within each
+    stratum and configurations with replacement; a run's count weights every team it produced, in both roles, so
+    a run's normal team and its adversary are drawn together, never as separate draws."""
+    strata: np.ndarray  # (runs,) the stratum of each run
+    configs: int
+
+    @property
+    def resampled(self) -> list[np.ndarray]:
+        members = [np.flatnonzero(self.strata == s) for s in np.unique(self.strata)]
+        return [m for m in members if len(m) > 1]
+
+    def data(self) -> tuple[np.ndarray, ...]:
+        """One index sample per resampled factor, as `scipy.stats.bootstrap` takes them."""
+        return tuple(np.arange(len(m)) for m in self.resampled) + \
+            ((np.arange(self.configs),) if self.configs > 1 else ())
+
+    def weights(self, indices: tuple[np.ndarray, ...]) -> tuple[np.ndarray, np.ndarray]:
+        """Resampled indices -> per resample, the count of each run (b, runs) and of each configuration (b, C)."""
+        batch = np.asarray(indices[0]).shape[0]
+        runs, configs = np.ones((batch, len(self.strata))), np.ones((batch, self.configs))
+        for members, index in zip(self.resampled, indices, strict=False):
+            runs[:, members] = _counts(np.asarray(index, dtype=np.int64), len(members))
+        if self.configs > 1:
+            configs = _counts(np.asarray(indices[-1], dtype=np.int64), self.configs)
+        return runs, configs
+
+    def cell_mean(self, cell: Cell, runs: np.ndarray, configs: np.ndarray) -> np.ndarray:
+        """Per resample: the weighted mean of a cell, a combination weighted by its normal team's run count x its
+        adversary's run count x its configuration's count."""
+        present = ~np.isnan(cell.values)
+        totals, counts = (np.moveaxis(np.tensordot(a, configs, axes=([2], [1])), -1, 0)
+                          for a in (np.where(present, cell.values, 0.0), present.astype(np.float64)))
+        w, v = runs[:, cell.normal_runs], runs[:, cell.adversary_runs]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.einsum("bn,bnm,bm->b", w, totals, v) / np.einsum("bn,bnm,bm->b", w, counts, v)
+
+    def interval(self, statistic: Callable[[np.ndarray, np.ndarray], np.ndarray], point: float) -> Estimate:
+        """`statistic(run counts, configuration counts)` -> (b,), bootstrapped; NaN bounds when nothing varies."""
+        data = self.data()
+        if not data:
+            return Estimate(point, float("nan"), float("nan"))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", stats.DegenerateDataWarning)
+            result = stats.bootstrap(data, lambda *indices, axis=-1: statistic(*self.weights(indices)),
+                                     n_resamples=RESAMPLES, batch=BATCH, vectorized=True, method="percentile",
+                                     confidence_level=CONFIDENCE, rng=np.random.default_rng(SEED))
+        tail = (1 - CONFIDENCE) / 2 * 100
+        low, high = np.nanpercentile(result.bootstrap_distribution, [tail, 100 - tail])
+        return Estimate(point, float(low), float(high))
+
+
+def run_mean(cell: Cell, design: RunDesign) -> Estimate:
+    """The mean of a cell, with a CONFIDENCE interval from the run bootstrap of `RunDesign` (a cell of one
+    algorithm against itself draws each run once for both of its roles)."""
+    ones = np.ones((1, len(design.strata))), np.ones((1, design.configs))
+    point = float(design.cell_mean(cell, *ones)[0])
+    if np.isnan(point):
+        raise ValueError("no observations to estimate from")
+    return design.interval(lambda runs, configs: design.cell_mean(cell, runs, configs), point)
+
+
+def run_difference(x: Cell, y: Cell, design: RunDesign) -> Estimate:
+    """mean(x) - mean(y), with a CONFIDENCE interval from the run bootstrap of `RunDesign`: whatever runs and
+    configurations the two cells share (an adversary, a normal team, or one run's two teams in different roles)
+    are drawn once for both, so the shared effects cancel or add exactly as they do in the difference."""
+    if x.values.shape[2] != design.configs or y.values.shape[2] != design.configs:
+        raise ValueError(f"the cells cover {x.values.shape[2]} and {y.values.shape[2]} configurations, the design "
+                         f"{design.configs}")
+    ones = np.ones((1, len(design.strata))), np.ones((1, design.configs))
+    point = float(design.cell_mean(x, *ones)[0] - design.cell_mean(y, *ones)[0])
+    if np.isnan(point):
+        raise ValueError("no observations to estimate from")
+    return design.interval(lambda runs, configs: design.cell_mean(x, runs, configs) -
+                           design.cell_mean(y, runs, configs), point)
+
+
 def improvement_indicator(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     """x (Sx, ...) and y (Sy, ...) scores on the same tasks -> (Sx, Sy, ...) of 1[x > y] + 0.5 * 1[x = y]
     (NaN where either is missing); `crossed_mean` of it is the probability of improvement with its CI."""
@@ -141,35 +231,29 @@ def improvement_indicator(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     return np.where(np.isnan(x) | np.isnan(y), np.nan, indicator)
 
 
-def normalised_scores(values: np.ndarray, normal_groups: np.ndarray, adversary_groups: np.ndarray
+def normalised_scores(cell: Cell, normal_groups: np.ndarray, adversary_groups: np.ndarray, design: RunDesign
                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Figure 2's min-max scores of cell means, with intervals that include the uncertainty of the min and max.
 
-    `values` (normal checkpoints, adversary checkpoints, configurations), NaN where missing; `normal_groups` and
-    `adversary_groups` give each checkpoint's algorithm as an integer. Cell (g, h) is the mean over the normal
-    checkpoints of group g, the adversary checkpoints of group h and the configurations; its score is
-    (mean - min) / (max - min) over all cells. Each bootstrap resample draws the configurations, and the
-    checkpoints within each algorithm, with replacement and recomputes every cell and the min and max, so the
-    intervals lie in [0, 1]. Returns (score, low, high), each (groups of normal, groups of adversary).
+    `cell` holds every normal team against every adversary team; `normal_groups` and `adversary_groups` give each
+    team's algorithm as an integer. Cell (g, h) is the mean over the normal teams of group g, the adversary teams
+    of group h and the configurations; its score is (mean - min) / (max - min) over all cells. Each resample of
+    `design` (runs within their algorithm, one draw for both of a run's teams, and configurations) recomputes
+    every cell and the min and max, so the intervals lie in [0, 1]. Returns (score, low, high), each (groups of
+    normal, groups of adversary).
     """
-    values = np.asarray(values, dtype=np.float64)
-    present = ~np.isnan(values)
-    filled = np.where(present, values, 0.0)
+    present = ~np.isnan(cell.values)
+    filled = np.where(present, cell.values, 0.0)
     normal_groups, adversary_groups = np.asarray(normal_groups), np.asarray(adversary_groups)
     shape = (normal_groups.max() + 1, adversary_groups.max() + 1)
     normal_of = np.eye(shape[0])[normal_groups]  # (N, G) membership
     adversary_of = np.eye(shape[1])[adversary_groups]  # (M, H)
-    members = [np.flatnonzero(normal_groups == g) for g in range(shape[0])]
-    members += [np.flatnonzero(adversary_groups == h) for h in range(shape[1])]
-    sides = [0] * shape[0] + [1] * shape[1]
-    resampled = [k for k, group in enumerate(members) if len(group) > 1]
-    configs_resampled = values.shape[2] > 1
 
-    def scores(w: np.ndarray, v: np.ndarray, z: np.ndarray) -> np.ndarray:
-        """Per resample weights of normal checkpoints (b, N), adversary checkpoints (b, M), configurations
-        (b, C) -> scores (b, G * H)."""
-        totals = np.moveaxis(np.tensordot(filled, z, axes=([2], [1])), -1, 0)  # (b, N, M)
-        counts = np.moveaxis(np.tensordot(present.astype(np.float64), z, axes=([2], [1])), -1, 0)
+    def scores(runs: np.ndarray, configs: np.ndarray) -> np.ndarray:
+        """Per resample counts of runs (b, R) and configurations (b, C) -> scores (b, G * H)."""
+        w, v = runs[:, cell.normal_runs], runs[:, cell.adversary_runs]
+        totals = np.moveaxis(np.tensordot(filled, configs, axes=([2], [1])), -1, 0)  # (b, N, M)
+        counts = np.moveaxis(np.tensordot(present.astype(np.float64), configs, axes=([2], [1])), -1, 0)
         numerator = np.einsum("bn,bnm,bm,ng,mh->bgh", w, totals, v, normal_of, adversary_of, optimize=True)
         denominator = np.einsum("bn,bnm,bm,ng,mh->bgh", w, counts, v, normal_of, adversary_of, optimize=True)
         with np.errstate(invalid="ignore", divide="ignore"):
@@ -177,27 +261,16 @@ def normalised_scores(values: np.ndarray, normal_groups: np.ndarray, adversary_g
             low, high = np.nanmin(means, 1, keepdims=True), np.nanmax(means, 1, keepdims=True)
             return (means - low) / np.where(high > low, high - low, np.nan)
 
-    point = scores(np.ones((1, values.shape[0])), np.ones((1, values.shape[1])), np.ones((1, values.shape[2])))[0]
-
-    def statistic(*indices: np.ndarray, axis: int = -1) -> np.ndarray:
-        batch = indices[0].shape[0]
-        w, v = np.ones((batch, values.shape[0])), np.ones((batch, values.shape[1]))
-        for k, index in zip(resampled, indices, strict=False):
-            group = members[k]
-            (w if sides[k] == 0 else v)[:, group] = _counts(np.asarray(index, dtype=np.int64), len(group))
-        z = _counts(np.asarray(indices[-1], dtype=np.int64), values.shape[2]) if configs_resampled else \
-            np.ones((batch, values.shape[2]))
-        return scores(w, v, z).T
-
-    data = tuple(np.arange(len(members[k])) for k in resampled)
-    data += (np.arange(values.shape[2]),) if configs_resampled else ()
+    point = scores(np.ones((1, len(design.strata))), np.ones((1, design.configs)))[0]
+    data = design.data()
     if not data:
         return point.reshape(shape), point.reshape(shape), point.reshape(shape)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", stats.DegenerateDataWarning)
         warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN cells
-        result = stats.bootstrap(data, statistic, n_resamples=RESAMPLES, batch=BATCH, vectorized=True,
-                                 method="percentile", confidence_level=CONFIDENCE, rng=np.random.default_rng(SEED))
+        result = stats.bootstrap(data, lambda *indices, axis=-1: scores(*design.weights(indices)).T,
+                                 n_resamples=RESAMPLES, batch=BATCH, vectorized=True, method="percentile",
+                                 confidence_level=CONFIDENCE, rng=np.random.default_rng(SEED))
         tail = (1 - CONFIDENCE) / 2 * 100  # a scenario with one algorithm-level cell has no scores: NaN, quietly
         low, high = np.nanpercentile(result.bootstrap_distribution, [tail, 100 - tail], axis=-1)
     return point.reshape(shape), low.reshape(shape), high.reshape(shape)

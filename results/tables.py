@@ -1,7 +1,9 @@
 """The report's tables, computed from tidy results, and written as CSV, Markdown and LaTeX.
 
-Every estimate carries a 95% interval from `results.statistics.crossed_mean` (seeds and configurations resampled
-independently) and the counts behind it: normal and adversary seeds (checkpoints), and episodes.
+Every estimate carries a 95% interval and the counts behind it: normal and adversary seeds (checkpoints), and
+episodes. Cross-play intervals come from the run bootstrap (`results.runs`, `statistics.RunDesign`: training runs
+resampled within their algorithm, a run's normal and adversary teams as one draw, and configurations);
+disruption and probability-of-improvement intervals from `statistics.crossed_mean`.
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ import pandas as pd
 
 from arena.files import write_csv, write_text
 from results.labels import BASELINES, algorithm_label, algorithm_order, scenario_label, scenario_order
+from results.runs import ScenarioRuns
 from results.statistics import Estimate, crossed_mean, improvement_indicator
 from results.statistics import normalised_scores as normalised
 
@@ -44,12 +47,15 @@ def crossplay_matrix(episodes: pd.DataFrame) -> pd.DataFrame:
     """Per scenario and (normal algorithm, adversary algorithm): the mean normal-team return over every normal
     seed x adversary seed x configuration, its CI, and the counts behind it."""
     rows = []
-    for (env, normal, adversary), cell in episodes.groupby(["env", "normal_algo", "adversary_algo"]):
-        cube = factor_array(cell, ["normal_sha256", "adversary_sha256", "config"], "normal_reward")
-        rows.append({"env": env, "normal_algo": normal, "adversary_algo": adversary,
-                     **_columns("normal_reward", crossed_mean(cube)),
-                     "normal_seeds": cube.shape[0], "adversary_seeds": cube.shape[1], "configs": cube.shape[2],
-                     "episodes": int(np.isfinite(cube).sum())})
+    for env, games in episodes.groupby("env"):
+        runs = ScenarioRuns(games)
+        for (normal, adversary), played in games.groupby(["normal_algo", "adversary_algo"]):
+            cell = runs.cell_of(played)
+            cube = cell.values[:, :, np.isin(runs.configs, played.config.unique())]
+            rows.append({"env": env, "normal_algo": normal, "adversary_algo": adversary,
+                         **_columns("normal_reward", runs.mean(cell)),
+                         "normal_seeds": cube.shape[0], "adversary_seeds": cube.shape[1], "configs": cube.shape[2],
+                         "episodes": int(np.isfinite(cube).sum())})
     return _ordered(pd.DataFrame(rows), ["normal_algo", "adversary_algo"])
 
 
@@ -66,9 +72,9 @@ def normalised_scores(episodes: pd.DataFrame) -> pd.DataFrame:
         normal = games.drop_duplicates("normal_sha256").set_index("normal_sha256")["normal_algo"].sort_index()
         adversary = games.drop_duplicates("adversary_sha256").set_index("adversary_sha256")["adversary_algo"]
         adversary = adversary.sort_index()
-        cube = factor_array(games, ["normal_sha256", "adversary_sha256", "config"], "normal_reward")
-        score, low, high = normalised(cube, normal.map(normal_algos.index).to_numpy(),
-                                      adversary.map(adversary_algos.index).to_numpy())
+        runs = ScenarioRuns(games)
+        score, low, high = normalised(runs.cell_of(games), normal.map(normal_algos.index).to_numpy(),
+                                      adversary.map(adversary_algos.index).to_numpy(), runs.design)
         means = games.groupby(["normal_algo", "adversary_algo"])["normal_reward"].mean()
         rows = [{"env": env, "normal_algo": a, "adversary_algo": b, "score": score[i, j], "score_low": low[i, j],
                  "score_high": high[i, j], "normal_reward": means.get((a, b), np.nan)}

@@ -13,15 +13,18 @@ ALGOS = ("maddpg", "m3ddpg", "ddpg")
 
 def episodes(normal_skill: dict[str, float], adversary_skill: dict[str, float], seeds: int = 3, configs: int = 60,
              noise: float = 1.0, seed: int = 0, seed_effect: float = 0.2, adversary_effect: float | None = None,
-             config_effect: float = 3.0) -> pd.DataFrame:
+             config_effect: float = 3.0, tie: float | None = None) -> pd.DataFrame:
     """Cross-play episodes: return = normal skill - adversary skill + seed effects + configuration effect +
-    noise, every normal checkpoint against every adversary checkpoint."""
+    noise, every normal checkpoint against every adversary checkpoint. With `tie`, one run (algorithm and seed)
+    gives both teams, and its adversary's strength is `tie` times its normal team's effect."""
     rng = np.random.default_rng(seed)
     config_effects = rng.normal(size=configs) * config_effect
     rows = []
     normals = [(a, s, rng.normal() * seed_effect) for a in normal_skill for s in range(seeds)]
     a_scale = seed_effect if adversary_effect is None else adversary_effect
     adversaries = [(a, s, rng.normal() * a_scale) for a in adversary_skill for s in range(seeds)]
+    if tie is not None:
+        adversaries = [(a, s, tie * e) for a, s, e in normals]
     for n_algo, n_seed, n_effect in normals:
         for a_algo, a_seed, a_effect in adversaries:
             returns = (normal_skill[n_algo] - adversary_skill[a_algo] + n_effect - a_effect + config_effects
@@ -61,6 +64,21 @@ def test_figure2_pairs_what_the_cells_share() -> None:
         row = comparison_table(figure2(data)).drop_duplicates("comparison").set_index("comparison").loc[comparison]
         assert row.verdict == "holds" and row.difference_high - row.difference_low < 0.3, comparison
         assert abs(row.difference - 0.3 * (2 if comparison.endswith("maddpg vs m3ddpg") else 1)) < 0.1
+
+
+def test_a_runs_normal_team_and_adversary_are_one_draw() -> None:
+    """When a run that trains a strong normal team also trains a weak adversary (tie -1: their effects cancel in
+    M3DDPG vs MADDPG minus MADDPG vs M3DDPG, since the same runs enter both cells in opposite roles), the
+    interval is far narrower than when a strong normal team comes with a strong adversary (tie +1: the effects
+    add). Resampling a run's two teams as separate draws gives both the same width."""
+    gap = {"maddpg": 0.0, "m3ddpg": 0.3}
+    comparison = "m3ddpg vs maddpg minus maddpg vs m3ddpg"
+    widths = {}
+    for tie in (1.0, -1.0):
+        data = episodes(gap, gap, seeds=6, configs=100, noise=0.2, seed_effect=2.0, config_effect=0.1, tie=tie)
+        row = comparison_table(figure2(data)).drop_duplicates("comparison").set_index("comparison").loc[comparison]
+        widths[tie] = row.difference_high - row.difference_low
+    assert widths[1.0] > 5 * widths[-1.0]
 
 
 def test_maddpg_over_ddpg_in_both_roles() -> None:

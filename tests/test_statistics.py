@@ -11,12 +11,15 @@ from results.statistics import (
     CONFIDENCE,
     RESAMPLES,
     SEED,
+    Cell,
+    RunDesign,
     _counts,
     _weighted_mean,
     crossed_difference,
     crossed_mean,
     improvement_indicator,
     normalised_scores,
+    run_difference,
 )
 
 
@@ -89,14 +92,15 @@ def test_normalised_scores_resample_the_extremes_too() -> None:
     groups = np.array([0, 0, 0, 1, 1, 1])
     effect = np.array([0.0, 0.0, 0.0, 1.0, 1.0, 1.0])
     values = effect[:, None, None] - 0.5 * effect[None, :, None] + 0.01 * rng.normal(size=(6, 6, 50))
-    score, low, high = normalised_scores(values, groups, groups)
+    runs = RunDesign(groups, configs=50)  # each checkpoint is one run, in both roles
+    score, low, high = normalised_scores(Cell(values, np.arange(6), np.arange(6)), groups, groups, runs)
     # cells: normal group 1 vs adversary group 0 is best (1.0), group 0 vs group 1 worst (-0.5)
     means = np.array([[values[groups == g][:, groups == h].mean() for h in (0, 1)] for g in (0, 1)])
     np.testing.assert_allclose(score, (means - means.min()) / (means.max() - means.min()))
     assert score[1, 0] == 1.0 and score[0, 1] == 0.0
     assert np.all(low <= score + 1e-12) and np.all(score <= high + 1e-12)
     assert np.all(high - low < 0.05)  # tiny noise: tight intervals
-    same = normalised_scores(rng.normal(size=(6, 6, 50)), groups, groups)
+    same = normalised_scores(Cell(rng.normal(size=(6, 6, 50)), np.arange(6), np.arange(6)), groups, groups, runs)
     assert np.all(same[1] >= 0) and np.all(same[2] <= 1) and np.all(same[2] - same[1] > 0.5)
 
 
@@ -127,3 +131,54 @@ def test_a_difference_leaves_out_missing_combinations() -> None:
         crossed_difference(x, np.zeros((2, 3)))
     single = crossed_difference(np.array([[1.0]]), np.array([[0.25]]))  # nothing to resample: no interval
     assert single.value == 0.75 and np.isnan(single.low) and np.isnan(single.high)
+
+
+def test_a_run_resample_weights_both_teams_of_a_run_by_its_one_count() -> None:
+    """Runs 0-2 (one algorithm) play each other, runs 3-4 (another) are adversaries too: a resample that draws
+    runs [0, 0, 2] and [4, 4] and some configurations is the plain mean over every pair of drawn teams."""
+    rng = np.random.default_rng(5)
+    design = RunDesign(np.array([0, 0, 0, 1, 1]), configs=7)
+    cell = Cell(rng.normal(size=(3, 5, 7)), np.arange(3), np.arange(5))
+    drawn = (np.array([[0, 0, 2]]), np.array([[1, 1]]), np.array([[6, 6, 0, 1, 2, 3, 3]]))
+    runs, configs = design.weights(drawn)
+    normal, adversary = [0, 0, 2], [0, 0, 2, 4, 4]
+    expected = cell.values[np.ix_(normal, adversary, drawn[2][0])].mean()
+    assert design.cell_mean(cell, runs, configs)[0] == pytest.approx(expected, rel=1e-12)
+
+
+@pytest.mark.parametrize(("tie", "ratio"), [(1.0, (1.2, 1.6)), (-1.0, (0.0, 0.1))])
+def test_a_runs_two_teams_are_one_draw(tie: float, ratio: tuple[float, float]) -> None:
+    """Each run's effect e_r raises its normal team's return and, with sign `tie`, its adversary's strength.
+    In (B normal vs A adversary) minus (A normal vs B adversary), A's runs enter through both roles: their effects
+    add when tie = 1 (the interval must be about sqrt(2) times wider than if the roles were separate draws) and
+    cancel when tie = -1 (it must be far narrower)."""
+    rng = np.random.default_rng(6)
+    runs, configs = 8, 40
+    effect = rng.normal(size=2 * runs) * 2.0  # runs 0-7: algorithm A, 8-15: algorithm B
+    a, b = np.arange(runs), np.arange(runs, 2 * runs)
+
+    def cell(normal: np.ndarray, adversary: np.ndarray) -> np.ndarray:
+        return (effect[normal][:, None, None] - tie * effect[adversary][None, :, None]
+                + 0.1 * rng.normal(size=(len(normal), len(adversary), configs)))
+
+    x, y = cell(b, a), cell(a, b)
+    paired = run_difference(Cell(x, b, a), Cell(y, a, b), RunDesign(np.repeat([0, 1], runs), configs))
+    # the same numbers, with every adversary team taken as a run of its own
+    separate = run_difference(Cell(x, b, a + 2 * runs), Cell(y, a, b + 2 * runs),
+                              RunDesign(np.repeat([0, 1, 0, 1], runs), configs))
+    assert paired.value == pytest.approx(x.mean() - y.mean()) and separate.value == pytest.approx(paired.value)
+    width = (paired.high - paired.low) / (separate.high - separate.low)
+    assert ratio[0] < width < ratio[1]
+
+
+def test_a_run_difference_needs_observations_and_matching_configurations() -> None:
+    design = RunDesign(np.array([0, 1]), configs=3)
+    with pytest.raises(ValueError, match="configurations"):
+        run_difference(Cell(np.zeros((1, 1, 2)), np.array([0]), np.array([1])),
+                       Cell(np.zeros((1, 1, 3)), np.array([1]), np.array([0])), design)
+    with pytest.raises(ValueError, match="no observations"):
+        run_difference(Cell(np.full((1, 1, 3), np.nan), np.array([0]), np.array([1])),
+                       Cell(np.zeros((1, 1, 3)), np.array([1]), np.array([0])), design)
+    fixed = run_difference(Cell(np.ones((1, 1, 1)), np.array([0]), np.array([1])),
+                           Cell(np.zeros((1, 1, 1)), np.array([1]), np.array([0])), RunDesign(np.array([0, 1]), 1))
+    assert fixed.value == 1.0 and np.isnan(fixed.low) and np.isnan(fixed.high)

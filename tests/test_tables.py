@@ -114,3 +114,19 @@ def test_written_tables(tmp_path) -> None:
     latex = paths[2].read_text()
     assert "\\toprule" in latex and "\\caption{Cross-play}" in latex and "95\\% CI" in latex
     assert "95% CI" not in latex.replace("95\\% CI", "")  # every percent sign escaped
+
+
+def test_a_runs_two_teams_are_resampled_as_one_draw() -> None:
+    """Self-play cell of one algorithm whose run r's normal team scores e_r above average and whose adversary
+    holds normal teams down by the same e_r: over any multiset of runs, drawn once for both roles, the cell's
+    mean is exactly 0, so its interval is as narrow as the noise; drawing the roles separately would spread it
+    by the run effects (standard deviation 2)."""
+    rng = np.random.default_rng(7)
+    effect = rng.normal(size=6) * 2.0
+    rows = [{"env": "keep-away", "normal_algo": "maddpg", "adversary_algo": "maddpg", "config": c,
+             "normal_sha256": f"run{i}", "adversary_sha256": f"run{j}",
+             "normal_reward": effect[i] - effect[j] + 0.01 * rng.normal()}
+            for i in range(6) for j in range(6) for c in range(30)]
+    row = tables.crossplay_matrix(pd.DataFrame(rows)).iloc[0]
+    assert row.normal_reward == pytest.approx(0.0, abs=0.01)
+    assert row.normal_reward_high - row.normal_reward_low < 0.02
