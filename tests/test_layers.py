@@ -1,5 +1,5 @@
 """The import graph is a DAG of layers: arena (physics, scenarios, configs, envs, files, settings) < agents <
-tournaments < results. Only the command line (arena/cli.py and its display, arena/display.py) reaches upward,
+tournaments < results. Only the command line (the arena/cli package and its display, arena/display.py) reaches upward,
 and it imports inside each command, so that importing the engine or the CLI module stays light."""
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 LAYERS = ["arena", "agents", "tournaments", "results"]
-COMMAND_LINE = {Path("arena/cli.py"), Path("arena/display.py")}
+COMMAND_LINE = {*(p.relative_to(ROOT) for p in (ROOT / "arena" / "cli").glob("*.py")), Path("arena/display.py")}
 
 
 def imported_packages(path: Path) -> set[str]:

@@ -26,7 +26,7 @@ import arena
 ROOT = Path(__file__).resolve().parent.parent
 # the code that produces numbers: the worlds, the learners and policies, the tournaments (not the CLI or reports)
 SOURCES = ("arena", "agents", "tournaments")
-EXCLUDED = {Path("arena/cli.py"), Path("arena/display.py")}
+EXCLUDED = (Path("arena/cli"), Path("arena/display.py"))
 DEFAULT_CACHE = Path("runs") / "cache"
 
 
@@ -37,7 +37,7 @@ def code_version() -> str:
     for package in SOURCES:
         for path in sorted((ROOT / package).rglob("*.py")):
             relative = path.relative_to(ROOT)
-            if relative not in EXCLUDED:
+            if not any(relative.is_relative_to(excluded) for excluded in EXCLUDED):
                 digest.update(str(relative).encode() + b"\0" + path.read_bytes() + b"\0")
     return f"{arena.__version__}+{digest.hexdigest()[:16]}"
 

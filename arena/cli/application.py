@@ -1,0 +1,89 @@
+"""The `arena` typer application, its command groups, and what every command shares: the options used by
+several commands, the settings dataclasses whose fields become options (`arena.settings`), one-line errors and
+run folders. Command modules import the library inside each command, so `arena --help` stays fast and lower
+layers never import upper ones."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from contextlib import contextmanager
+from importlib import import_module
+from pathlib import Path
+from typing import TYPE_CHECKING, Annotated, NoReturn
+
+import typer
+
+if TYPE_CHECKING:
+    from arena.display import Bars
+
+app = typer.Typer(no_args_is_help=True, add_completion=False, pretty_exceptions_enable=False,
+                  help="Robustness evaluation and tournaments for multi-agent RL on the particle worlds (M3DDPG).")
+configs_app = typer.Typer(no_args_is_help=True, help="The fixed 2500-configuration evaluation sets.")
+app.add_typer(configs_app, name="configs")
+zoo_app = typer.Typer(no_args_is_help=True, help="The shipped model zoo (agents/zoo): build it, verify it, list it.")
+app.add_typer(zoo_app, name="zoo")
+
+EnvsOption = Annotated[
+    str, typer.Option("--envs", help="'all' or a comma-separated list of scenario names or mpe2 ids.")]
+PopulationOption = Annotated[
+    list[Path] | None,
+    typer.Option("--population", help="A checkpoint directory or a folder searched for them, or 'zoo' (the shipped "
+                                      "zoo, the default) or 'random' (uniformly random teams); repeatable.")]
+ReportOption = Annotated[bool, typer.Option(help="Write the tables, figures and REPORT.md into OUT/report.")]
+# the settings dataclasses whose fields are options, imported when a command is built, not with this module
+TRAIN_CONFIG, HYPERPARAMETERS = "agents.training:TrainConfig", "agents.learner:Hyperparameters"
+EVALUATION, DISRUPTION = "tournaments.evaluation:EvaluationSettings", "tournaments.disruption:DisruptSettings"
+EXECUTION = "tournaments.scheduling:Execution"
+ZOO_PLAN = "tournaments.zoo_training:ZooPlan"
+ZooOption = Annotated[Path, typer.Option("--zoo", help="The zoo folder.", show_default="agents/zoo",
+                                         default_factory=lambda: import_module("agents.model_zoo").ZOO_DIR)]
+WorkOption = Annotated[Path, typer.Option("--work", help="Folder of the members' runs and resumable state.")]
+
+
+
+def fail(message: str) -> NoReturn:
+    """One line on stderr and exit status 1: errors a user can act on, never a traceback."""
+    typer.secho(f"error: {message}", err=True, fg=typer.colors.RED)
+    raise typer.Exit(1)
+
+
+@contextmanager
+def one_line_errors() -> Iterator[None]:
+    """The library refuses bad input with ValueError (CheckpointError, PopulationError, OutputError, ... are
+    ValueErrors) and an unreachable cluster with ConnectionError, each with a message that says what to do."""
+    try:
+        yield
+    except (ValueError, ConnectionError) as error:
+        fail(str(error))
+
+
+def scenario_names(envs: str) -> list[str]:
+    from arena.scenarios import parse_list
+
+    with one_line_errors():
+        return parse_list(envs)
+
+
+def stamped(out: Path | None, name: str) -> Path:
+    import time
+
+    return out if out is not None else Path("runs") / f"{name}-{time.strftime('%Y%m%d-%H%M%S')}"
+
+
+def interrupted(bars: Bars, what: str, cache: Path) -> NoReturn:
+    done = f"{bars.finished} of {bars.total} {what} are" if bars.finished is not None else f"the finished {what} are"
+    fail(f"interrupted: {done} finished and cached in {cache}; run the same command again to continue")
+
+
+def finish(line: str, out: Path, report: bool) -> None:
+    typer.echo(f"{line} -> {out}")
+    if report:
+        make_report([out], out / "report")
+
+def make_report(runs: list[Path], out: Path) -> None:
+    from results.report import write_report
+
+    with one_line_errors():
+        files = write_report(runs, out)
+    typer.echo(f"report: {len(files)} files -> {out / 'REPORT.md'}")
+

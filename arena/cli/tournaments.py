@@ -1,0 +1,105 @@
+"""`arena crossplay`, `arena disrupt` and `arena report`: the tournaments and the report of their runs."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+from arena.cli.application import (
+    DISRUPTION,
+    EVALUATION,
+    EXECUTION,
+    HYPERPARAMETERS,
+    EnvsOption,
+    PopulationOption,
+    ReportOption,
+    app,
+    finish,
+    interrupted,
+    make_report,
+    one_line_errors,
+    scenario_names,
+    stamped,
+)
+from arena.settings import Fields, options_from, parse_ints
+
+
+@app.command()
+@options_from(settings=Fields(EVALUATION, exclude=("dtype",), rename={"count": "configs"}), execution=EXECUTION)
+def crossplay(
+    envs: EnvsOption = "all",
+    population: PopulationOption = None,
+    out: Annotated[Path | None, typer.Option(help="Results folder (default runs/crossplay-<time>).")] = None,
+    report: ReportOption = True,
+    *, settings: dict[str, Any], execution: dict[str, Any],
+) -> None:
+    """Every normal team of the population against every adversary team, per scenario (the paper's Figure 2).
+
+    Writes episodes.csv (one row per cell and configuration), matrix.csv (per-cell means) and run.json.
+    """
+    from arena.display import CrossplayBars, print_frame
+    from tournaments import crossplay
+    from tournaments.evaluation import EvaluationSettings
+    from tournaments.scheduling import Execution
+
+    with one_line_errors(), CrossplayBars() as bars:
+        try:
+            outcome = crossplay.run(scenario_names(envs), population or [], EvaluationSettings(**settings),
+                                    stamped(out, "crossplay"), Execution(**execution), bars)
+        except KeyboardInterrupt:
+            interrupted(bars, "cells", execution["cache"])
+    print_frame(f"Cross-play: mean normal-team return over {settings['count']} configurations", outcome.table)
+    finish(f"{outcome.cells} cells ({outcome.cached} from the cache)", outcome.out, report)
+
+
+@app.command()
+@options_from(settings=Fields(DISRUPTION, exclude=("hp",)), execution=EXECUTION,
+              hp=Fields(HYPERPARAMETERS, only=("lr_actor", "lr_critic", "batch_size", "buffer_size",
+                                               "learning_starts")))
+def disrupt(
+    victim: Annotated[str, typer.Option("--victim", help="Whose normal team to freeze: an algorithm (every such "
+                                                         "checkpoint of the population) or a checkpoint path.")],
+    envs: Annotated[str | None, typer.Option("--envs", help="'all' or a comma-separated list (default: all, or "
+                                                            "the victim checkpoint's scenario).")] = None,
+    population: PopulationOption = None,
+    seeds: Annotated[str, typer.Option(help="Comma-separated disruptor seeds.")] = "0",
+    out: Annotated[Path | None, typer.Option(help="Results folder (default runs/disrupt-<time>).")] = None,
+    report: ReportOption = True,
+    *, settings: dict[str, Any], execution: dict[str, Any], hp: dict[str, Any],
+) -> None:
+    """Freeze a victim's normal team and train disruptive DDPG adversaries on minus its reward (Figure 3).
+
+    Writes curves.csv (the frozen team's reward every --eval-every episodes), final.csv (per run: before,
+    after, gap), final_episodes.csv (per run and configuration), run.json and the disruptors as checkpoints.
+    """
+    from dataclasses import replace
+
+    from agents.learner import Hyperparameters
+    from arena.display import DisruptionBars, print_frame
+    from tournaments import disruption
+    from tournaments.disruption import DisruptSettings
+    from tournaments.scheduling import Execution
+
+    names = scenario_names(envs) if envs is not None else None
+    with one_line_errors(), DisruptionBars() as bars:
+        try:
+            plan = replace(DisruptSettings(**settings), hp=Hyperparameters(**hp))
+            outcome = disruption.run(victim, population or [], parse_ints(seeds, "--seeds"), plan,
+                                     stamped(out, "disrupt"), names, Execution(**execution), bars, bars.run)
+        except KeyboardInterrupt:
+            interrupted(bars, "disruptor runs", execution["cache"])
+    print_frame("Frozen normal teams against disruptive adversaries (mean return)", outcome.table)
+    finish(f"{outcome.runs} disruptor runs ({outcome.cached} from the cache)", outcome.out, report)
+
+
+
+@app.command()
+def report(
+    runs: Annotated[list[Path], typer.Argument(help="Cross-play, disruption or training run directories (or "
+                                                    "folders of them).")],
+    out: Annotated[Path | None, typer.Option(help="Report folder (default: the first run's report/).")] = None,
+) -> None:
+    """Tables (CSV, Markdown, LaTeX), Figure-2/3 style plots (PNG, PDF) and REPORT.md from finished runs."""
+    make_report(runs, out if out is not None else runs[0] / "report")
