@@ -4,6 +4,12 @@ Nothing is ever unpickled: safetensors holds only tensors and the metadata is JS
 stranger cannot run code. Loading checks the metadata against the scenario, the weights against the sha256 the
 metadata records, and every tensor's name, shape, dtype and values, and fails with a message that names the
 file and the mismatch.
+
+Teams trained elsewhere enter as imported checkpoints (`agents.onnx_import`): their agents, listed in
+meta.json's `imported`, carry the user's algorithm label and say whether their networks give logits or actions.
+An imported actor that is a plain MLP is stored as weights like ours; any other graph stays an ONNX model,
+`onnx/<name>.onnx` in the directory (listed in `onnx_models`, no weights file), checked again on every load
+(`agents.onnx_models`) and run by onnxruntime. `weights_sha256` is then the hash of those models.
 """
 
 from __future__ import annotations
@@ -12,8 +18,9 @@ import hashlib
 import itertools
 import json
 import platform
+import re
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -32,6 +39,11 @@ FORMAT = "arena-checkpoint"
 FORMAT_VERSION = 1
 WEIGHTS = "weights.safetensors"
 META = "meta.json"
+ONNX_DIR = "onnx"  # an imported checkpoint's ONNX actors, where they are not plain MLPs
+OUTPUTS = ("logits", "actions")  # what an actor's network gives: logits to sample from, or the actions themselves
+# an imported team's algorithm label: shown in tables, figures and file names
+LABEL = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.+-]{0,39}")
+MODEL_FILE = re.compile(rf"{ONNX_DIR}/[A-Za-z0-9_-]{{1,64}}\.onnx")
 
 
 class CheckpointError(ValueError):
@@ -73,12 +85,24 @@ def checkpoint_meta(spec: ScenarioSpec, profile: str, algorithms: Mapping[str, s
     }
 
 
-def write_checkpoint(directory: Path, actors: dict[str, Tensor], meta: dict[str, Any]) -> None:
+def models_sha256(models: Sequence[bytes]) -> str:
+    """The weight hash of a checkpoint whose actors are ONNX models, in `onnx_models` order."""
+    return hashlib.sha256(b"".join(hashlib.sha256(model).digest() for model in models)).hexdigest()
+
+
+def write_checkpoint(directory: Path, actors: dict[str, Tensor], meta: dict[str, Any],
+                     models: Mapping[str, bytes] | None = None) -> None:
     """Weights first, then the metadata that carries their hash: a directory with a readable meta.json always
-    has the weights it describes."""
-    save_tensors(directory / WEIGHTS, actors)
-    meta = {**meta, "format": FORMAT, "format_version": FORMAT_VERSION,
-            "weights_sha256": sha256_file(directory / WEIGHTS)}
+    has the weights it describes. With `models` (file name in the directory -> ONNX bytes, as meta's
+    `onnx_models` lists them) the actors are those models and there is no weights file."""
+    if models:
+        for name, data in models.items():
+            atomic_write_bytes(directory / name, data)
+        digest = models_sha256([models[entry["file"]] for entry in meta["onnx_models"]])
+    else:
+        save_tensors(directory / WEIGHTS, actors)
+        digest = sha256_file(directory / WEIGHTS)
+    meta = {**meta, "format": FORMAT, "format_version": FORMAT_VERSION, "weights_sha256": digest}
     write_json(meta, directory / META)
 
 
@@ -99,10 +123,21 @@ class Checkpoint:
     agents: tuple[AgentInfo, ...]
     hidden: tuple[int, ...]
     tensors: dict[str, Tensor]
+    models: dict[str, bytes] = field(default_factory=dict)  # an imported checkpoint's ONNX actors, by file
 
     @property
     def sha256(self) -> str:
         return str(self.meta["weights_sha256"])
+
+    def outputs_actions(self, agents: Sequence[str]) -> bool:
+        """Whether the networks of `agents` give actions (imported models that act directly) rather than logits;
+        ValueError for a set of agents that mixes the two."""
+        imported = self.meta.get("imported", {})
+        kinds = {imported.get(agent, {}).get("outputs", "logits") for agent in agents}
+        if len(kinds) > 1:
+            raise ValueError(f"{self.path}: agents {list(agents)} mix networks that give logits and actions; "
+                             "take one side at a time")
+        return kinds == {"actions"}
 
     def algorithm(self, side: str) -> str:
         """The algorithm of the normal or adversary side ('mixed' if its agents differ)."""
@@ -129,8 +164,8 @@ def load_checkpoint(path: str | Path) -> Checkpoint:
     meta_path, weights_path = directory / META, directory / WEIGHTS
     if not directory.is_dir():
         raise CheckpointError(f"{directory}: not a checkpoint directory (it does not exist or is a file)")
-    if not meta_path.is_file() or not weights_path.is_file():
-        raise CheckpointError(f"{directory}: a checkpoint needs {META} and {WEIGHTS}")
+    if not meta_path.is_file():
+        raise CheckpointError(f"{directory}: a checkpoint needs {META} and {WEIGHTS} (or ONNX models)")
     try:
         meta = json.loads(meta_path.read_text())
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
@@ -140,6 +175,9 @@ def load_checkpoint(path: str | Path) -> Checkpoint:
     if meta.get("format_version") != FORMAT_VERSION:
         raise CheckpointError(f"{meta_path}: format version {meta.get('format_version')!r}, this arena reads "
                               f"{FORMAT_VERSION}")
+    onnx_actors = "onnx_models" in meta
+    if not onnx_actors and not weights_path.is_file():
+        raise CheckpointError(f"{directory}: a checkpoint needs {META} and {WEIGHTS}")
     scenario = _require(meta, "scenario", str, meta_path)
     if scenario not in SCENARIOS:
         raise CheckpointError(f"{meta_path}: unknown scenario {scenario!r}")
@@ -147,7 +185,10 @@ def load_checkpoint(path: str | Path) -> Checkpoint:
     if _require(meta, "profile", str, meta_path) not in PROFILES:
         raise CheckpointError(f"{meta_path}: unknown profile {meta['profile']!r}")
     hidden = _require(meta, "hidden", list, meta_path)
-    if not hidden or not all(isinstance(h, int) and not isinstance(h, bool) and h > 0 for h in hidden):
+    if onnx_actors and hidden:
+        raise CheckpointError(f"{meta_path}: a checkpoint of ONNX models has no hidden sizes (hidden must be [])")
+    if (not onnx_actors and not hidden) or not all(isinstance(h, int) and not isinstance(h, bool) and h > 0
+                                                   for h in hidden):
         raise CheckpointError(f"{meta_path}: hidden must be a list of positive integers, got {hidden!r}")
     entries = _require(meta, "agents", list, meta_path)
     agents = []
@@ -162,16 +203,29 @@ def load_checkpoint(path: str | Path) -> Checkpoint:
     if [a.name for a in agents] != list(spec.agents):
         raise CheckpointError(f"{meta_path}: agents {[a.name for a in agents]} do not match {scenario}'s "
                               f"{list(spec.agents)}")
+    imported = meta.get("imported", {})
+    if (not isinstance(imported, dict) or not set(imported) <= set(spec.agents)
+            or not all(isinstance(record, dict) and record.get("outputs") in OUTPUTS for record in imported.values())):
+        raise CheckpointError(f"{meta_path}: 'imported' must map agents of {scenario} to records whose 'outputs' is "
+                              f"{' or '.join(OUTPUTS)}")
     for agent, obs_dim in zip(agents, spec.obs_dims, strict=True):
         if agent.role != spec.role(agent.name):
             raise CheckpointError(f"{meta_path}: {agent.name} has role {agent.role!r}, {scenario} says "
                                   f"{spec.role(agent.name)!r}")
-        if agent.algorithm not in ALGORITHMS:
+        if agent.name in imported and not LABEL.fullmatch(agent.algorithm):
+            raise CheckpointError(f"{meta_path}: {agent.name} has the label {agent.algorithm!r}; a label is 1-40 "
+                                  "letters, digits or _.+- starting with a letter or digit")
+        if agent.name not in imported and agent.algorithm not in ALGORITHMS:
             raise CheckpointError(f"{meta_path}: {agent.name} has unknown algorithm {agent.algorithm!r}")
         if (agent.obs_dim, agent.act_dim) != (obs_dim, spec.act_dim):
             raise CheckpointError(f"{meta_path}: {agent.name} has observation/action sizes "
                                   f"{(agent.obs_dim, agent.act_dim)}, {scenario} has {(obs_dim, spec.act_dim)}")
     expected_hash = _require(meta, "weights_sha256", str, meta_path)
+    if onnx_actors:
+        if set(imported) != set(spec.agents):
+            raise CheckpointError(f"{meta_path}: every agent of a checkpoint of ONNX models must be in 'imported'")
+        models = _onnx_actors(directory, meta, spec, expected_hash)
+        return Checkpoint(directory, meta, spec, tuple(agents), (), {}, models)
     actual_hash = sha256_file(weights_path)
     if actual_hash != expected_hash:
         raise CheckpointError(f"{weights_path}: sha256 {actual_hash} does not match meta.json's {expected_hash}; "
@@ -199,3 +253,46 @@ def load_checkpoint(path: str | Path) -> Checkpoint:
         if not bool(torch.isfinite(tensor).all()):
             raise CheckpointError(f"{weights_path}: {name} contains NaN or infinity")
     return Checkpoint(directory, meta, spec, tuple(agents), tuple(hidden), tensors)
+
+
+def _onnx_actors(directory: Path, meta: dict[str, Any], spec: ScenarioSpec, expected_hash: str) -> dict[str, bytes]:
+    """The ONNX models of an imported checkpoint, by file: every agent covered once, the files' hash that of
+    meta.json, and each model checked as the actor of its agents (`agents.onnx_models.read_actor`)."""
+    from agents.onnx_models import LAYOUTS, MAX_BYTES, read_actor  # onnx loads only for such checkpoints
+
+    meta_path = directory / META
+    entries = _require(meta, "onnx_models", list, meta_path)
+    sides = {"normal": list(spec.normal_team), "adversary": list(spec.adversary_team)}
+    models, covered = {}, []
+    for entry in entries:
+        if (not isinstance(entry, dict) or not isinstance(entry.get("file"), str)
+                or not MODEL_FILE.fullmatch(entry["file"]) or entry.get("layout") not in LAYOUTS
+                or not isinstance(entry.get("agents"), list) or not entry["agents"]):
+            raise CheckpointError(f"{meta_path}: malformed onnx_models entry {entry!r} (it needs file "
+                                  f"{ONNX_DIR}/NAME.onnx, agents and layout {' or '.join(LAYOUTS)})")
+        names = entry["agents"]
+        if not set(names) <= set(spec.agents) or (entry["layout"] == "side" and names not in sides.values()):
+            raise CheckpointError(f"{meta_path}: onnx_models entry {entry['file']} acts for {names}, not "
+                                  f"{'a side' if entry['layout'] == 'side' else 'agents'} of {spec.name}")
+        file = directory / entry["file"]
+        if not file.is_file() or file.stat().st_size > MAX_BYTES:
+            raise CheckpointError(f"{file}: missing, or larger than {MAX_BYTES:,} bytes")
+        models[entry["file"]] = file.read_bytes()
+        covered += names
+    if sorted(covered) != sorted(spec.agents):
+        raise CheckpointError(f"{meta_path}: onnx_models must act for every agent of {spec.name} once, they act for "
+                              f"{sorted(covered)}")
+    actual_hash = models_sha256([models[entry["file"]] for entry in entries])
+    if actual_hash != expected_hash:
+        raise CheckpointError(f"{directory / ONNX_DIR}: sha256 {actual_hash} does not match meta.json's "
+                              f"{expected_hash}; the models are corrupt or were changed")
+    for entry in entries:
+        dims = [spec.obs_dims[spec.agents.index(agent)] for agent in entry["agents"]]
+        if entry["layout"] == "agent" and len(set(dims)) > 1:
+            raise CheckpointError(f"{meta_path}: {entry['file']} is shared by agents of different observation sizes")
+        actor = read_actor(directory / entry["file"], max(dims), spec.act_dim,
+                           len(dims) if entry["layout"] == "side" else None, data=models[entry["file"]])
+        if actor.layout != entry["layout"]:
+            raise CheckpointError(f"{meta_path}: {entry['file']} has the {actor.layout} layout, meta.json says "
+                                  f"{entry['layout']}")
+    return models

@@ -43,9 +43,17 @@ def loaded_after(statement: str, modules: tuple[str, ...]) -> list[str]:
 
 
 def test_the_engine_loads_no_learner_tournament_report_or_plotting() -> None:
-    heavy = ("agents", "tournaments", "results", "matplotlib", "pandas", "typer", "mpe2", "pettingzoo")
+    heavy = ("agents", "tournaments", "results", "matplotlib", "pandas", "typer", "mpe2", "pettingzoo", "onnx",
+             "onnxruntime")
     assert loaded_after("import arena.envs, arena.configs, arena.files", heavy) == []
 
 
 def test_the_command_line_module_imports_its_commands_lazily() -> None:
-    assert loaded_after("import arena.cli", ("agents", "tournaments", "results", "torch", "matplotlib")) == []
+    assert loaded_after("import arena.cli", ("agents", "tournaments", "results", "torch", "matplotlib", "onnx",
+                                             "onnxruntime")) == []
+
+
+def test_our_own_checkpoints_play_without_loading_onnx() -> None:
+    statement = ("from tournaments.population import load_population; from tournaments.crossplay import plan; "
+                 "[m.team('normal') for m in load_population(['zoo'])]")
+    assert loaded_after(statement, ("onnx", "onnxruntime")) == []

@@ -21,7 +21,7 @@ import pandas as pd
 import torch
 
 from agents.checkpoint import Checkpoint
-from agents.policy import TeamPolicy
+from agents.policy import team_policy
 from arena.configs import load
 from arena.files import check_directory, writable_directory, write_csv, write_json
 from tournaments import population
@@ -70,8 +70,8 @@ def play_cell(key: dict[str, Any], normal: Checkpoint, adversary: Checkpoint) ->
     """The cached job: one cell's episode returns (arrays over configurations)."""
     settings = EvaluationSettings(**{k: v for k, v in key["settings"].items() if k != "block"})
     dtype = getattr(torch, settings.dtype)
-    returns = evaluate(key["scenario"], TeamPolicy(normal, "normal", dtype, settings.device),
-                       TeamPolicy(adversary, "adversary", dtype, settings.device), settings)
+    returns = evaluate(key["scenario"], team_policy(normal, "normal", dtype, settings.device),
+                       team_policy(adversary, "adversary", dtype, settings.device), settings)
     return {"config": returns.config, "normal_reward": returns.normal, "adversary_reward": returns.adversary}
 
 

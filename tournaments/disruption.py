@@ -93,6 +93,8 @@ class DisruptSettings:
 class LearnerTeam:
     """The disruptor's live actors as an evaluator team."""
 
+    outputs_actions = False
+
     def __init__(self, learner: Learner) -> None:
         self.learner = learner
         self.agents = list(learner.spec.agents)
@@ -130,8 +132,11 @@ class Disruptor(Rollout):
         algorithms.update(dict.fromkeys(self.learned, "ddpg"))
         origin = {"disruptor": {"victim_sha256": victim.sha256, "victim_checkpoint": str(victim.path),
                                 "victim_algo": victim.algorithm("normal"), "settings": self.settings.as_dict()}}
-        return checkpoint_meta(self.spec, self.settings.profile, algorithms, victim.hidden, self.learner.hp.as_dict(),
+        meta = checkpoint_meta(self.spec, self.settings.profile, algorithms, victim.hidden, self.learner.hp.as_dict(),
                                origin, self.episodes, self.seed, wall_time)
+        imported = {agent: record for agent, record in victim.meta.get("imported", {}).items()
+                    if agent in self.spec.normal_team}  # an imported victim's labels and outputs stay with it
+        return {**meta, "imported": imported} if imported else meta
 
     def actor_tensors(self) -> dict[str, Tensor]:
         """A complete checkpoint: the victim's normal actors as they were and the disruptor's actors."""
@@ -327,6 +332,10 @@ def run(victim: str, paths: Sequence[str | Path], seeds: Sequence[int], settings
         raise ValueError(f"disruptor seeds must be zero or positive, got {list(seeds)}")
     check_directory(out)
     victims = population.victims(victim, paths, scenarios)
+    for member in victims:
+        if member.checkpoint.models:
+            raise ValueError(f"{member.label}: its normal team runs as ONNX graphs in onnxruntime; a disruptor "
+                             "trains against stacked weights, which `arena import onnx` makes of plain MLPs")
     by_label = {m.label: m for m in victims}
     started = time.perf_counter()
 

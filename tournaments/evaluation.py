@@ -37,9 +37,11 @@ BLOCK = SET_SIZE
 
 
 class Team(Protocol):
-    """What the evaluator needs of a team: its agents (a subset of the scenario's) and their logits."""
+    """What the evaluator needs of a team: its agents (a subset of the scenario's) and their logits, or their
+    actions where `outputs_actions` (imported networks that act directly; they are taken as they are)."""
 
     agents: list[str]
+    outputs_actions: bool
 
     def logits(self, obs: dict[str, Tensor]) -> Tensor:
         """(K, B, act_dim) for the team's K agents, in `agents` order."""
@@ -112,6 +114,7 @@ def evaluate(scenario: str, normal: Team, adversary: Team, settings: EvaluationS
     order = torch.tensor([(normal.agents + adversary.agents).index(agent) for agent in spec.agents], device=device)
     normal_rows = [spec.agents.index(agent) for agent in spec.normal_team]
     adversary_rows = [spec.agents.index(agent) for agent in spec.adversary_team]
+    acting = [spec.agents.index(agent) for team in (normal, adversary) if team.outputs_actions for agent in team.agents]
     env = None
     normal_returns, adversary_returns = [], []
     for block in range(math.ceil(settings.count / BLOCK)):
@@ -126,6 +129,8 @@ def evaluate(scenario: str, normal: Team, adversary: Team, settings: EvaluationS
             for t in range(MAX_CYCLES):
                 logits = torch.cat((normal.logits(obs), adversary.logits(obs)))[order]  # (N, B, A)
                 actions = softmax(logits if noise is None else logits + noise[t])
+                if acting:  # the noise stays aligned with the agents whatever the teams output
+                    actions[acting] = logits[acting]
                 step = env.step(actions.transpose(0, 1))
                 returns += torch.stack([step.rewards[agent] for agent in spec.agents])
                 obs = step.obs

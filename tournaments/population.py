@@ -12,6 +12,7 @@ from __future__ import annotations
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import torch
 
@@ -20,8 +21,11 @@ from agents.checkpoint import META, WEIGHTS, Checkpoint, CheckpointError, load_c
 from agents.learner import ALGORITHMS
 from agents.model_zoo import ZOO_DIR, ZooError
 from agents.model_zoo import checkpoints as zoo_checkpoints
-from agents.policy import TeamPolicy
+from agents.policy import TeamPolicy, team_policy
 from arena.scenarios import NAMES
+
+if TYPE_CHECKING:
+    from agents.onnx_team import OnnxTeam
 
 SKIPPED_FOLDERS = {"intermediate"}
 ZOO = "zoo"  # the name of the shipped zoo's members as a population path
@@ -49,8 +53,9 @@ class Member:
     def algorithm(self, side: str) -> str:
         return self.checkpoint.algorithm(side)
 
-    def team(self, side: str, dtype: torch.dtype = torch.float32, device: str | torch.device = "cpu") -> TeamPolicy:
-        return TeamPolicy(self.checkpoint, side, dtype, device)
+    def team(self, side: str, dtype: torch.dtype = torch.float32,
+             device: str | torch.device = "cpu") -> TeamPolicy | OnnxTeam:
+        return team_policy(self.checkpoint, side, dtype, device)
 
 
 def _is_checkpoint(directory: Path) -> bool:

@@ -9,7 +9,7 @@ from typing import Any, cast
 
 import typer
 
-from arena.cli import scenarios, tournaments, training  # noqa: F401  (each registers its commands on `app`)
+from arena.cli import onnx, scenarios, tournaments, training  # noqa: F401  (each registers its commands on `app`)
 from arena.cli.application import app
 
 __all__ = ["app", "main"]
