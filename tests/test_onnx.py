@@ -24,6 +24,7 @@ from arena.configs import load
 from arena.envs import make
 from arena.scenarios import get
 from tournaments.evaluation import EvaluationSettings, evaluate, gumbel_noise
+from tournaments.reference import reference_evaluate
 
 ZOO_TEAM = ZOO_DIR / "predator-prey" / "maddpg" / "seed-0"
 ZOO_KEEP_AWAY = ZOO_DIR / "keep-away" / "maddpg" / "seed-0"
@@ -130,6 +131,10 @@ def test_models_that_act_directly_are_taken_as_they_are(tmp_path) -> None:
     sampled = returns(normal, adversary)
     deterministic = returns(normal, adversary, EvaluationSettings(count=64, deterministic=True))
     np.testing.assert_array_equal(sampled[0], deterministic[0])
+    # and as mpe2's own env plays them, one configuration at a time
+    slow = reference_evaluate("keep-away", normal, adversary, 3)
+    np.testing.assert_allclose(slow.normal, sampled[0][:3], rtol=1e-4, atol=1e-4)
+    np.testing.assert_allclose(slow.adversary, sampled[1][:3], rtol=1e-4, atol=1e-4)
     obs = {a: torch.randn(3, d) for a, d in zip(KEEP_AWAY.agents, KEEP_AWAY.obs_dims, strict=True)}
     (direct,) = session(files["agent_0"]).run(None, {"obs": obs["agent_0"].numpy()})
     torch.testing.assert_close(normal.act(obs)["agent_0"], torch.from_numpy(direct))
@@ -247,8 +252,11 @@ HOSTILE = {
     "empty": (b"", "not an ONNX model"),
     "custom-op": (with_node(helper.make_node("Softmax", ["inner"], ["logits"], domain="evil.ops"), "evil.ops"),
                   "domain"),
-    "unknown-op": (with_node(helper.make_node("FancyActivation", ["inner"], ["logits"])), "FancyActivation"),
-    "data-sized-op": (with_node(helper.make_node("ConstantOfShape", ["inner"], ["logits"])), "ConstantOfShape"),
+    "unknown-op": (with_node(helper.make_node("FancyActivation", ["inner"], ["logits"])),
+                   "'FancyActivation' is not among"),
+    # a standard operator, valid here, outside the list: random numbers in a policy the arena seeds itself
+    "unlisted-op": (with_node(helper.make_node("RandomNormalLike", ["inner"], ["logits"])),
+                    "'RandomNormalLike' is not among"),
     "huge-tensor": (huge_tensor(), "elements"),
     "external-data": (external_data(), "external data"),
     "integer-input": (integer_input(), "float32 or float64"),
@@ -309,3 +317,24 @@ def test_a_stored_onnx_team_is_checked_again_on_every_load(outside, tmp_path) ->
     with pytest.raises(CheckpointError, match="already holds a checkpoint"):
         import_onnx("keep-away", files, "x", checkpoint.path)
     shutil.rmtree(checkpoint.path)
+
+
+def test_an_imported_mlp_can_be_disrupted_and_an_onnxruntime_team_is_refused(outside, tmp_path) -> None:
+    from dataclasses import replace
+
+    from agents.checkpoint import write_checkpoint
+    from agents.learner import Hyperparameters
+    from tournaments import disruption
+
+    _, files = outside
+    victim = import_onnx("keep-away", files, "outside-mlp", tmp_path / "victim", ImportSettings(outputs="actions"))
+    settings = disruption.DisruptSettings(episodes=1, num_envs=2, hp=replace(Hyperparameters(), buffer_size=16))
+    run = disruption.Disruptor(victim, 0, settings)
+    assert run.victim.outputs_actions and not run.team.outputs_actions
+    write_checkpoint(tmp_path / "disruptor", run.actor_tensors(), run.checkpoint_meta(0.0))
+    written = load_checkpoint(tmp_path / "disruptor")  # the victim's label and outputs stay with its agents
+    assert (written.algorithm("normal"), written.algorithm("adversary")) == ("outside-mlp", "ddpg")
+    assert written.outputs_actions(["agent_0"]) and not written.outputs_actions(["adversary_0"])
+    import_onnx("keep-away", files, "graphs", tmp_path / "graphs", ImportSettings(onnxruntime=True))
+    with pytest.raises(ValueError, match="onnxruntime"):
+        disruption.run(str(tmp_path / "graphs"), [], [0], settings, tmp_path / "out")

@@ -78,6 +78,9 @@ def reference_evaluate(scenario: str, normal_team: Team, adversary_team: Team, c
                 actions = {}
                 for team in (normal_team, adversary_team):
                     for agent, logits in zip(team.agents, team.logits(obs)[:, 0], strict=True):
+                        if team.outputs_actions:  # networks that act directly: their outputs are the actions
+                            actions[agent] = logits.numpy().astype(numpy_dtype)
+                            continue
                         if not deterministic:
                             logits = logits + gumbel[t, agents.index(agent)].to(torch_dtype)
                         actions[agent] = softmax(logits).numpy().astype(numpy_dtype)
