@@ -250,8 +250,9 @@ def integer_input() -> onnx.ModelProto:
 HOSTILE = {
     "not-onnx": (b'{"weights": [1, 2, 3]}', "not"),
     "empty": (b"", "not an ONNX model"),
-    "custom-op": (with_node(helper.make_node("Softmax", ["inner"], ["logits"], domain="evil.ops"), "evil.ops"),
-                  "domain"),
+    # onnxruntime's own contrib operators run there, but are not standard ONNX
+    "custom-op": (with_node(helper.make_node("Gelu", ["inner"], ["logits"], domain="com.microsoft"), "com.microsoft"),
+                  "domain 'com.microsoft'"),
     "unknown-op": (with_node(helper.make_node("FancyActivation", ["inner"], ["logits"])),
                    "'FancyActivation' is not among"),
     # a standard operator, valid here, outside the list: random numbers in a policy the arena seeds itself
