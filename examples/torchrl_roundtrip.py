@@ -1,7 +1,7 @@
 """A team trained with TorchRL, exported to ONNX, imported into the arena and played against the model zoo.
 
     pip install -e ".[examples]"          # torchrl and torch.onnx's exporter (onnxscript)
-    python examples/torchrl_roundtrip.py [--env predator-prey] [--frames 30000] [--out runs/torchrl-roundtrip]
+    python examples/torchrl_roundtrip.py [--env predator-prey] [--frames 10000] [--out runs/torchrl-roundtrip]
 
 1. TorchRL wraps the arena's PettingZoo view (`arena.envs.to_pettingzoo`) with its `PettingZooWrapper`, one
    group per side, and trains both sides with independent DDPG (TorchRL's `DDPGLoss`; per side a
@@ -140,7 +140,7 @@ def arena(*args: str) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--env", default="predator-prey")
-    parser.add_argument("--frames", type=int, default=30_000, help="environment steps of TorchRL training")
+    parser.add_argument("--frames", type=int, default=10_000, help="environment steps of TorchRL training")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--configs", type=int, default=2500, help="fixed configurations of the cross-play")
     parser.add_argument("--out", type=Path, default=Path("runs/torchrl-roundtrip"))
