@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import platform
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from importlib import metadata
 from pathlib import Path
 
@@ -19,7 +19,9 @@ from arena.files import writable_directory, write_text
 from results import claims, figures, tables
 from results.labels import algorithm_label, scenario_label, scenario_order
 from results.loading import ReportError, Results, load_results, read_json
+from results.replays import best_and_worst
 from results.statistics import CONFIDENCE, RESAMPLES, SEED
+from tournaments.evaluation import EvaluationSettings
 
 PACKAGES = ("arena", "torch", "numpy", "pandas", "scipy", "matplotlib", "joblib", "mpe2", "pettingzoo")
 
@@ -27,10 +29,12 @@ RULES = f"""\
 - **Rewards.** A team's reward is the mean over its members of their per-step rewards; an episode return sums 25
   steps. In predator-prey the normal team is the three predators and the adversary is the prey.
 - **Confidence intervals.** {CONFIDENCE:.0%} percentile intervals from {RESAMPLES} bootstrap resamples (seed {SEED},
-  `scipy.stats.bootstrap`). Each resample draws, independently and with replacement, the normal seeds, the
-  adversary seeds and the configurations behind a number (victim seeds and disruptor seeds for disruption), and
-  recomputes the mean over the combinations drawn: seeds and configurations are both random draws, so both
-  count. A factor with one level (one seed) is not resampled; the tables give the counts.
+  `scipy.stats.bootstrap`). For cross-play numbers each resample draws, with replacement, the training runs
+  (checkpoints) within each algorithm and the configurations, and recomputes the mean over the combinations
+  drawn; a checkpoint's normal team and its adversary come from one training run, so they are drawn together,
+  and a difference between two cells draws whatever they share once for both. For disruption, victim seeds and
+  disruptor seeds are resampled. Seeds and configurations are both random draws, so both count; a factor with
+  one level (one seed) is not resampled, and the tables give the counts.
 - **Normalised scores (Figure 2).** Per scenario, each (normal algorithm, adversary algorithm) cell's mean normal
   reward x becomes (x - min) / (max - min), min and max over that scenario's cells, so every scenario spans
   exactly 0..1 and higher is better for the normal team. Its interval comes from the same bootstrap (checkpoints
@@ -126,8 +130,27 @@ def claims_section(report: Report, results: Results) -> None:
     shown = tables.display(table, {"difference": "Difference [95% CI]"}, []).assign(
         Finding=table["finding"], Comparison=table["comparison"], Verdict=table["verdict"])
     report.table("claim_comparisons", "Comparisons behind the verdicts", shown, table,
-                 "Differences of mean normal-team return; seeds resampled per side, shared opponents and "
-                 "configurations once for both.")
+                 "Differences of mean normal-team return; training runs (within each algorithm) and "
+                 "configurations resampled once for both sides of a difference.")
+
+
+def replays_section(report: Report, results: Results) -> None:
+    """Strips and GIFs of each scenario's best and worst cells, replayed with the cross-play's own settings."""
+    run = next(run["run"] for run in results.runs if run["kind"] == "crossplay")
+    known = {f.name for f in fields(EvaluationSettings)}
+    settings = EvaluationSettings(**{k: v for k, v in run.get("settings", {}).items() if k in known})
+    assert results.episodes is not None
+    written = best_and_worst(results.episodes, settings, report.out)
+    report.files += written
+    report.sections.append("## Replays\n\nEach scenario's best and worst cell of trained teams (by mean normal "
+                           "return), shown by its typical match: the episode whose return is nearest the cell's "
+                           "mean, replayed exactly as the cross-play played it.\n")
+    for path in (p for p in written if p.suffix == ".png"):
+        env = path.stem.removeprefix("replays_")
+        gifs = ", ".join(f"[{p.stem.rsplit('_', 1)[1]}]({p.name})" for p in written
+                         if p.suffix == ".gif" and p.stem.startswith(f"replay_{env}_"))
+        report.sections.append(f"### {scenario_label(env)}\n\n![Replays: {scenario_label(env)}]({path.name})\n\n"
+                               f"Animated: {gifs}.\n")
 
 
 def checkpoint_meta(directory: Path) -> dict[str, object]:
@@ -177,10 +200,11 @@ def provenance_section(results: Results) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_report(paths: list[Path], out: Path) -> list[Path]:
-    """Read the runs at `paths` and write every table, figure and REPORT.md that they support into `out`;
-    ReportError or OutputError, before anything is written, for a run folder that is not one or an unusable
-    `out`."""
+def write_report(paths: list[Path], out: Path, replays: bool = False) -> list[Path]:
+    """Read the runs at `paths` and write every table, figure and REPORT.md that they support into `out`, with
+    `replays` strips and GIFs of each scenario's best and worst cross-play cells (which need the checkpoints
+    where the cross-play found them); ReportError or OutputError, before anything is written, for a run folder
+    that is not one or an unusable `out`."""
     for path in paths:
         if not Path(path).is_dir():
             raise ReportError(f"{path} does not exist" if not Path(path).exists() else
@@ -192,6 +216,8 @@ def write_report(paths: list[Path], out: Path) -> list[Path]:
         crossplay_section(report, results.episodes)
     if results.curves is not None or results.final is not None:
         disruption_section(report, results.curves, results.final)
+    if replays and results.episodes is not None:
+        replays_section(report, results)
     claims_section(report, results)
     if results.training is not None:
         report.sections.append("## Training\n")

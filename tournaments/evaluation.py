@@ -17,6 +17,7 @@ Reproducibility is by construction, not by luck of floating point:
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import lru_cache
 from typing import Protocol
@@ -28,7 +29,7 @@ from torch import Tensor
 from agents.sampling import softmax
 from arena.configs import SET_SIZE, ConfigSet, load
 from arena.devices import check_device, device_setting
-from arena.envs import MAX_CYCLES, make
+from arena.envs import MAX_CYCLES, BatchedEnv, make
 from arena.profiles import get_profile, profile_setting
 from arena.scenarios import get
 from arena.settings import setting
@@ -95,10 +96,16 @@ class EpisodeReturns:
     adversary: np.ndarray  # (C,) the adversary team's return, likewise
 
 
+# called with a block's first configuration, its worlds and the step's rewards (N, B) in the scenario's agent
+# order: once after the reset (no rewards yet) and after every step
+Watcher = Callable[[int, BatchedEnv, Tensor | None], None]
+
+
 def evaluate(scenario: str, normal: Team, adversary: Team, settings: EvaluationSettings,
-             configs: ConfigSet | None = None) -> EpisodeReturns:
+             configs: ConfigSet | None = None, watch: Watcher | None = None) -> EpisodeReturns:
     """Play `normal` against `adversary` on the first `settings.count` configurations of the fixed set, or of
-    `configs` (another set drawn the same way, e.g. the zoo's held-out alpha-selection set)."""
+    `configs` (another set drawn the same way, e.g. the zoo's held-out alpha-selection set). `watch` sees every
+    step of every block (replays record a match from it)."""
     spec = get(scenario)
     configs = load(spec.name) if configs is None else configs
     if settings.count > len(configs):
@@ -121,14 +128,19 @@ def evaluate(scenario: str, normal: Team, adversary: Team, settings: EvaluationS
         noise = None if settings.deterministic else gumbel_noise(spec.name, settings.noise_seed, lo, hi, dtype,
                                                                  device)
         obs = env.reset(configs[lo:hi])
+        if watch is not None:
+            watch(lo, env, None)
         returns = torch.zeros(spec.num_agents, hi - lo, dtype=dtype, device=device)
         with torch.no_grad():
             for t in range(MAX_CYCLES):
                 logits = torch.cat((normal.logits(obs), adversary.logits(obs)))[order]  # (N, B, A)
                 actions = softmax(logits if noise is None else logits + noise[t])
                 step = env.step(actions.transpose(0, 1))
-                returns += torch.stack([step.rewards[agent] for agent in spec.agents])
+                rewards = torch.stack([step.rewards[agent] for agent in spec.agents])
+                returns += rewards
                 obs = step.obs
+                if watch is not None:
+                    watch(lo, env, rewards)
         normal_returns.append(returns[normal_rows].mean(0))
         adversary_returns.append(returns[adversary_rows].mean(0))
     count = settings.count

@@ -94,12 +94,37 @@ def disrupt(
     finish(f"{outcome.runs} disruptor runs ({outcome.cached} from the cache)", outcome.out, report)
 
 
-
 @app.command()
 def report(
     runs: Annotated[list[Path], typer.Argument(help="Cross-play, disruption or training run directories (or "
                                                     "folders of them).")],
     out: Annotated[Path | None, typer.Option(help="Report folder (default: the first run's report/).")] = None,
+    replays: Annotated[bool, typer.Option(help="Add replays (a strip and GIFs) of each scenario's best and worst "
+                                               "cross-play cells; needs the checkpoints where the cross-play "
+                                               "found them.")] = False,
 ) -> None:
     """Tables (CSV, Markdown, LaTeX), Figure-2/3 style plots (PNG, PDF) and REPORT.md from finished runs."""
-    make_report(runs, out if out is not None else runs[0] / "report")
+    make_report(runs, out if out is not None else runs[0] / "report", replays)
+
+
+@app.command()
+@options_from(settings=Fields(EVALUATION, exclude=("dtype", "count")))
+def replay(
+    normal: Annotated[Path, typer.Argument(help="Checkpoint whose normal team plays (a directory, e.g. a zoo "
+                                                "member under agents/zoo, or 'random').")],
+    adversary: Annotated[Path, typer.Argument(help="Checkpoint whose adversary team plays (or 'random').")],
+    config: Annotated[int, typer.Option("--config", help="Configuration i of the fixed set (0-2499).")] = 0,
+    env: Annotated[str | None, typer.Option("--env", help="Scenario (needed only when both teams are "
+                                                          "'random').")] = None,
+    out: Annotated[Path, typer.Option(help="The animation: a .gif, or a .mp4 (needs ffmpeg).")] = Path("replay.gif"),
+    *, settings: dict[str, Any],
+) -> None:
+    """Draw one match as the cross-play plays it (same configuration, same noise) to an animated GIF or MP4,
+    with the step, the returns so far and the team names on every frame."""
+    from results.replays import replay as draw_replay
+    from tournaments.evaluation import EvaluationSettings
+
+    with one_line_errors():
+        path = draw_replay(normal, adversary, config, EvaluationSettings(**settings), out,
+                           scenario_names(env)[0] if env else None)
+    typer.echo(f"replay written to {path}")

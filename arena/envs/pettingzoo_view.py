@@ -4,8 +4,8 @@ Observations are float32 numpy arrays and rewards Python floats, as mpe2 returns
 `env.agents` when the episode is truncated after `max_cycles` steps. Worlds are drawn as mpe2's
 `SimpleEnv.reset` draws them (`mpe2._mpe_utils.simple_env`, the scenarios' `reset_world`), with the view's own
 numpy generator, so `reset(seed=s)` is mpe2's world for seed `s` and the batched env's torch generator, which
-training draws from, is never touched. Frames are drawn by mpe2's own renderer (`SimpleEnv.draw`) on an mpe2 env
-that is handed the view's world, so they are mpe2's frames; mpe2 and pygame load only when a view renders.
+training draws from, is never touched. Frames are mpe2's own (`arena.envs.frames`); mpe2 and pygame load only when
+a view renders.
 """
 
 from __future__ import annotations
@@ -22,6 +22,8 @@ from pettingzoo import ParallelEnv
 
 from arena.configs import ConfigSet
 from arena.envs import BatchedEnv
+from arena.envs.frames import camera_range
+from arena.scenarios import WorldState
 
 
 def _generator(seed: int | None) -> np.random.Generator:
@@ -51,7 +53,7 @@ class PettingZooView(ParallelEnv):
         self._seed(seed)
         # mpe2's constructor draws a world too, so state() works before the first reset
         self._obs = self._numpy_obs(self.env.reset(self._draw()))
-        self._cam_range = self._max_abs_pos()
+        self._cam_range = camera_range(self._state)
 
     def _seed(self, seed: int | None) -> None:
         self.np_random = _generator(seed)
@@ -97,7 +99,7 @@ class PettingZooView(ParallelEnv):
             self._own_stream()
         configs = (options or {}).get("configs")
         self._obs = self._numpy_obs(self.env.reset(configs if configs is not None else self._draw()))
-        self._cam_range = self._max_abs_pos()  # mpe2 zooms relative to the start world's extent
+        self._cam_range = camera_range(self._state)  # mpe2 zooms relative to the start world's extent
         self.agents = list(self.possible_agents)
         return dict(self._obs), {agent: {} for agent in self.agents}
 
@@ -124,34 +126,24 @@ class PettingZooView(ParallelEnv):
         """mpe2's global state: every agent's float32 observation, concatenated in `possible_agents` order."""
         return np.concatenate([self._obs[agent] for agent in self.possible_agents])
 
+    @property
+    def _state(self) -> WorldState:
+        assert self.env.state is not None, "the batched env is reset in the constructor"
+        return self.env.state
+
     def _numpy_obs(self, obs: dict[str, torch.Tensor]) -> dict[str, np.ndarray]:
         return {agent: value[0].cpu().numpy().astype(np.float32) for agent, value in obs.items()}
-
-    def _max_abs_pos(self) -> float:
-        state = self.env.state
-        assert state is not None
-        return float(max(state.agent_pos.abs().max(), state.landmark_pos.abs().max()))
 
     def render(self) -> np.ndarray | None:
         """mpe2's frame of the current world: (700, 700, 3) uint8 for "rgb_array", a window for "human"."""
         if self.render_mode is None:
             gymnasium.logger.warn("You are calling render method without specifying any render mode.")
             return None
-        from arena.configs.reference import impose, mpe2_env
+        from arena.envs.frames import FrameDrawer
 
         if self._renderer is None:
-            self._renderer = mpe2_env(self.env.name, render_mode=self.render_mode)
-        state = self.env.state
-        assert state is not None
-        world = ConfigSet(self.env.name, state.agent_pos.permute(2, 0, 1).cpu().numpy(),
-                          state.landmark_pos.permute(2, 0, 1).cpu().numpy(), state.goal.cpu().numpy(),
-                          state.key.cpu().numpy(), np.array([-1]))
-        impose(self._renderer, world, 0)  # positions, goal, key and the colours that follow from them
-        raw = self._renderer.unwrapped
-        for agent, comm in zip(raw.world.agents, state.comm[..., 0].cpu().numpy(), strict=True):
-            agent.state.c = comm.copy()  # the messages mpe2 writes on the frame
-        raw.original_cam_range = self._cam_range
-        return raw.render()
+            self._renderer = FrameDrawer(self.env.name, self.render_mode)
+        return self._renderer.draw(self._state, 0, self._cam_range)
 
     def close(self) -> None:
         if self._renderer is not None:

@@ -1,0 +1,79 @@
+"""Replays: one match of a cross-play, recorded step by step exactly as the cross-play played it.
+
+A match is a normal team against an adversary team on configuration `config` of the fixed set. It is played
+by `evaluation.evaluate` itself, on the configuration's whole aligned block and with the same per-configuration
+noise, so the recorded trajectory and returns are the ones in the cross-play's `episodes.csv`, to the last bit;
+the replay only watches world `config` of the block.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from arena.configs import SET_SIZE
+from arena.envs import BatchedEnv
+from arena.scenarios import NAMES, WorldState, get
+from tournaments.evaluation import EvaluationSettings, evaluate
+from tournaments.population import Member, PopulationError, for_scenario, load_population
+
+
+@dataclass(frozen=True)
+class Match:
+    scenario: str
+    config: int
+    normal: Member
+    adversary: Member
+    settings: EvaluationSettings
+    states: list[WorldState]  # world `config` (a batch of one) at the reset and after each step
+    normal_return: np.ndarray  # (steps + 1,) the normal team's return so far, 0 at the reset
+    adversary_return: np.ndarray
+
+
+def team(path: str | Path, scenario: str | None = None) -> Member:
+    """The one checkpoint at `path` (a checkpoint directory, or `random` with a scenario) as a replay's team."""
+    members = load_population([path], [scenario] if scenario else NAMES)
+    if scenario is not None:
+        members = for_scenario(members, scenario)
+    if len(members) != 1:
+        raise PopulationError(f"{path}: a replay takes one checkpoint per side, found {len(members)}"
+                              f"{' for ' + scenario if scenario else ''}; name a checkpoint directory")
+    return members[0]
+
+
+def record(normal: Member, adversary: Member, config: int, settings: EvaluationSettings) -> Match:
+    """Play the match on configuration `config` as the cross-play with `settings` plays it, and keep its steps."""
+    if normal.scenario != adversary.scenario:
+        raise PopulationError(f"the teams are from different scenarios: {normal.label} ({normal.scenario}) and "
+                              f"{adversary.label} ({adversary.scenario})")
+    spec = get(normal.scenario)
+    if not 0 <= config < SET_SIZE:
+        raise ValueError(f"configuration {config} is not in the fixed set (0-{SET_SIZE - 1})")
+    normal_rows = [spec.agents.index(agent) for agent in spec.normal_team]
+    adversary_rows = [spec.agents.index(agent) for agent in spec.adversary_team]
+    states: list[WorldState] = []
+    returns: list[Tensor] = []
+
+    def watch(lo: int, env: BatchedEnv, rewards: Tensor | None) -> None:
+        if not lo <= config < lo + env.num_envs:
+            return
+        assert env.state is not None
+        one = config - lo
+        states.append(WorldState(*(field[..., one:one + 1].clone() for field in env.state)))
+        if rewards is not None:  # summed in the evaluation's own dtype and order, so the totals are its returns
+            returns.append(returns[-1] + rewards[:, one])
+        else:
+            returns.append(torch.zeros(spec.num_agents, dtype=dtype, device=settings.device))
+
+    dtype = getattr(torch, settings.dtype)
+    evaluate(spec.name, normal.team("normal", dtype, settings.device),
+                      adversary.team("adversary", dtype, settings.device), replace(settings, count=config + 1),
+                      watch=watch)
+    so_far = torch.stack(returns)  # (steps + 1, N)
+    return Match(spec.name, config, normal, adversary, settings, states,
+                 so_far[:, normal_rows].mean(1).double().cpu().numpy(),
+                 so_far[:, adversary_rows].mean(1).double().cpu().numpy())
