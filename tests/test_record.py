@@ -1,0 +1,42 @@
+"""The reproduction record (`results/reference/`) agrees with the zoo it was made from and with its plan
+(`results/reference/PLAN.md`): every committed disruption part froze exactly the zoo members of its scenario
+and algorithm, by their manifest hashes, with disruptor seeds 0, 1, 2, the plan's budget and no early stop."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from agents.model_zoo import read_manifest
+
+DISRUPTION = Path(__file__).resolve().parent.parent / "results" / "reference" / "disruption"
+PARTS = sorted(path.parent for path in DISRUPTION.glob("*/run.json"))
+PLAN = {"episodes": 20_000, "eval_every": 1000, "configs": 2500, "patience": 0, "deterministic": False,
+        "noise_seed": 0, "profile": "mpe2", "num_envs": 100}
+
+
+def test_the_record_has_begun() -> None:
+    assert PARTS, f"no disruption part under {DISRUPTION}"
+
+
+@pytest.mark.parametrize("part", PARTS, ids=[path.name for path in PARTS])
+def test_a_disruption_part_froze_the_zoo_members(part: Path) -> None:
+    algo, env = part.name.split("-", 1)
+    members = {entry.sha256: entry for entry in read_manifest()
+               if entry.purpose == "zoo" and entry.env == env and entry.algo == algo}
+    assert len(members) == 3, f"the zoo has {len(members)} {algo} members for {env}"
+    run = json.loads((part / "run.json").read_text())
+    assert {key: run["settings"][key] for key in PLAN} == PLAN
+    assert {victim["sha256"] for victim in run["victims"]} == set(members) and run["seeds"] == [0, 1, 2]
+    final = pd.read_csv(part / "final.csv")
+    assert set(final.victim_sha256) == set(members) and set(final.env) == {env} and set(final.victim_algo) == {algo}
+    assert sorted(final.groupby("victim_sha256").disruptor_seed.apply(sorted).sum()) == [0] * 3 + [1] * 3 + [2] * 3
+    assert (final.episodes == PLAN["episodes"]).all() and not final.converged_early.any()
+    assert (final.final_configs == 2500).all()
+    curves = pd.read_csv(part / "curves.csv")
+    points = curves.groupby(["victim_sha256", "disruptor_seed"]).episode.apply(list)
+    assert len(points) == 9 and all(p == list(range(0, 20_001, 1000)) for p in points)
+    assert ((final.initial_normal_reward - final.final_normal_reward - final.gap).abs() < 1e-9).all()
