@@ -2,8 +2,9 @@
 
 Nothing is ever unpickled: safetensors holds only tensors and the metadata is JSON, so a checkpoint from a
 stranger cannot run code. Loading checks the metadata against the scenario, the weights against the sha256 the
-metadata records, and every tensor's name, shape, dtype and values, and fails with a message that names the
-file and the mismatch.
+metadata records, the safetensors header against the file's size before any tensor is allocated, and every
+tensor's name, shape, dtype and values, and fails with a CheckpointError that names the file and the mismatch;
+neither file may be a link out of the checkpoint's directory.
 """
 
 from __future__ import annotations
@@ -11,7 +12,11 @@ from __future__ import annotations
 import hashlib
 import itertools
 import json
+import math
+import os
 import platform
+import shutil
+import tempfile
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -24,7 +29,7 @@ from torch import Tensor
 
 import arena
 from agents.learner import ALGORITHMS
-from arena.files import atomic_write_bytes, write_json
+from arena.files import TEMPORARY, OutputError, atomic_write_bytes, write_json
 from arena.profiles import PROFILES
 from arena.scenarios import SCENARIOS, ScenarioSpec
 
@@ -32,6 +37,9 @@ FORMAT = "arena-checkpoint"
 FORMAT_VERSION = 1
 WEIGHTS = "weights.safetensors"
 META = "meta.json"
+META_LIMIT = 16 << 20  # bytes; a meta.json holds a few kB
+HEADER_LIMIT = 16 << 20  # bytes of a safetensors header (the actors' names, dtypes, shapes and offsets)
+ITEMSIZES = {"F32": 4, "F64": 8}  # the safetensors dtypes an actor may have, and their sizes
 
 
 class CheckpointError(ValueError):
@@ -73,13 +81,33 @@ def checkpoint_meta(spec: ScenarioSpec, profile: str, algorithms: Mapping[str, s
     }
 
 
-def write_checkpoint(directory: Path, actors: dict[str, Tensor], meta: dict[str, Any]) -> None:
-    """Weights first, then the metadata that carries their hash: a directory with a readable meta.json always
-    has the weights it describes."""
+def _write_pair(directory: Path, actors: dict[str, Tensor], meta: dict[str, Any]) -> None:
     save_tensors(directory / WEIGHTS, actors)
     meta = {**meta, "format": FORMAT, "format_version": FORMAT_VERSION,
             "weights_sha256": sha256_file(directory / WEIGHTS)}
     write_json(meta, directory / META)
+
+
+def write_checkpoint(directory: Path, actors: dict[str, Tensor], meta: dict[str, Any]) -> None:
+    """Weights first, then the metadata that carries their hash, so a readable meta.json always has the weights it
+    describes. A new checkpoint directory is made whole in a hidden folder beside it and renamed into place: it
+    appears complete or not at all. (An existing one has its files replaced in that order.)"""
+    if directory.exists():
+        _write_pair(directory, actors, meta)
+        return
+    try:
+        directory.parent.mkdir(parents=True, exist_ok=True)
+        staging = Path(tempfile.mkdtemp(dir=directory.parent, prefix=f".{directory.name}.", suffix=TEMPORARY))
+    except OSError as error:
+        raise OutputError(f"cannot write the checkpoint {directory}: {error.strerror or error}") from None
+    try:
+        _write_pair(staging, actors, meta)
+        os.replace(staging, directory)
+    except BaseException as error:
+        shutil.rmtree(staging, ignore_errors=True)
+        if isinstance(error, OSError):
+            raise OutputError(f"cannot write the checkpoint {directory}: {error.strerror or error}") from None
+        raise
 
 
 @dataclass(frozen=True)
@@ -114,6 +142,10 @@ class Checkpoint:
                 for layer in range(len(self.hidden) + 1)]
 
 
+def _is_int(value: object) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
 def _require(meta: dict[str, Any], key: str, kind: type | tuple[type, ...], where: Path) -> Any:
     if key not in meta:
         raise CheckpointError(f"{where}: meta.json has no {key!r}")
@@ -121,6 +153,82 @@ def _require(meta: dict[str, Any], key: str, kind: type | tuple[type, ...], wher
     if not isinstance(value, kind) or (isinstance(value, bool) and kind is not bool):
         raise CheckpointError(f"{where}: meta.json field {key!r} has the wrong type ({type(value).__name__})")
     return value
+
+
+def _inside(directory: Path, *files: Path) -> None:
+    """CheckpointError if one of a checkpoint's files is a link to a file outside its directory."""
+    home = directory.resolve()
+    for file in files:
+        if file.resolve().parent != home:
+            raise CheckpointError(f"{file}: a symlink to {file.resolve()}, outside the checkpoint directory; copy "
+                                  "the file into it instead")
+
+
+def _read_meta(meta_path: Path) -> dict[str, Any]:
+    try:
+        if meta_path.stat().st_size > META_LIMIT:
+            raise CheckpointError(f"{meta_path}: larger than {META_LIMIT} bytes, not a checkpoint's meta.json")
+        meta = json.loads(meta_path.read_bytes().decode("utf-8"))
+    except (OSError, UnicodeDecodeError, RecursionError, json.JSONDecodeError) as error:
+        raise CheckpointError(f"{meta_path}: not valid JSON ({type(error).__name__}: {error})") from None
+    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
+        raise CheckpointError(f"{meta_path}: not an arena checkpoint (format is not {FORMAT!r})")
+    if not _is_int(meta.get("format_version")) or meta["format_version"] != FORMAT_VERSION:
+        raise CheckpointError(f"{meta_path}: format version {meta.get('format_version')!r}, this arena reads "
+                              f"{FORMAT_VERSION}")
+    return meta
+
+
+def _agents(entries: list[Any], meta_path: Path) -> list[AgentInfo]:
+    agents = []
+    for entry in entries:
+        if not isinstance(entry, dict):
+            raise CheckpointError(f"{meta_path}: every entry of 'agents' must be an object")
+        kinds = {"name": str, "role": str, "algorithm": str, "obs_dim": int, "act_dim": int}
+        wrong = [key for key, kind in kinds.items()
+                 if not isinstance(entry.get(key), kind) or isinstance(entry.get(key), bool)]
+        if wrong:
+            raise CheckpointError(f"{meta_path}: agent entry {str(entry)[:200]} lacks or mistypes {', '.join(wrong)}")
+        agents.append(AgentInfo(entry["name"], entry["role"], entry["algorithm"], entry["obs_dim"], entry["act_dim"]))
+    return agents
+
+
+def check_header(weights_path: Path) -> None:
+    """Check a safetensors file's header against the file before anything is allocated from it: a forged header
+    (sizes or offsets beyond the file, other dtypes) is refused with a CheckpointError naming the file."""
+    try:
+        size = weights_path.stat().st_size
+        with weights_path.open("rb") as handle:
+            prefix = handle.read(8)
+            length = int.from_bytes(prefix, "little")
+            if len(prefix) < 8 or length > min(size - 8, HEADER_LIMIT):
+                raise CheckpointError(f"{weights_path}: declares a {length}-byte header in a {size}-byte file; not "
+                                      "a safetensors file")
+            header = json.loads(handle.read(length).decode("utf-8"))
+    except (OSError, UnicodeDecodeError, RecursionError, json.JSONDecodeError) as error:
+        raise CheckpointError(f"{weights_path}: unreadable safetensors header ({type(error).__name__}: {error})"
+                              ) from None
+    if not isinstance(header, dict):
+        raise CheckpointError(f"{weights_path}: the safetensors header is not an object")
+    body = size - 8 - length
+    for name, info in header.items():
+        if name == "__metadata__":
+            if not isinstance(info, dict) or not all(isinstance(v, str) for v in info.values()):
+                raise CheckpointError(f"{weights_path}: malformed __metadata__ in the header")
+            continue
+        if not isinstance(info, dict) or set(info) != {"dtype", "shape", "data_offsets"}:
+            raise CheckpointError(f"{weights_path}: malformed header entry for {name!r}")
+        dtype, shape, offsets = info["dtype"], info["shape"], info["data_offsets"]
+        if dtype not in ITEMSIZES:
+            raise CheckpointError(f"{weights_path}: {name} has dtype {str(dtype)[:20]}, expected a float "
+                                  f"({' or '.join(ITEMSIZES)})")
+        if not isinstance(shape, list) or not all(_is_int(d) and d >= 0 for d in shape):
+            raise CheckpointError(f"{weights_path}: {name} has a malformed shape {str(shape)[:50]}")
+        if (not isinstance(offsets, list) or len(offsets) != 2 or not all(_is_int(o) for o in offsets)
+                or not 0 <= offsets[0] <= offsets[1] <= body
+                or offsets[1] - offsets[0] != math.prod(shape) * ITEMSIZES[dtype]):
+            raise CheckpointError(f"{weights_path}: {name} declares shape {shape} at bytes {str(offsets)[:50]}, "
+                                  f"which do not fit the file's {body} bytes of data")
 
 
 def load_checkpoint(path: str | Path) -> Checkpoint:
@@ -131,51 +239,40 @@ def load_checkpoint(path: str | Path) -> Checkpoint:
         raise CheckpointError(f"{directory}: not a checkpoint directory (it does not exist or is a file)")
     if not meta_path.is_file() or not weights_path.is_file():
         raise CheckpointError(f"{directory}: a checkpoint needs {META} and {WEIGHTS}")
-    try:
-        meta = json.loads(meta_path.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
-        raise CheckpointError(f"{meta_path}: not valid JSON ({error})") from None
-    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
-        raise CheckpointError(f"{meta_path}: not an arena checkpoint (format is not {FORMAT!r})")
-    if meta.get("format_version") != FORMAT_VERSION:
-        raise CheckpointError(f"{meta_path}: format version {meta.get('format_version')!r}, this arena reads "
-                              f"{FORMAT_VERSION}")
+    _inside(directory, meta_path, weights_path)
+    meta = _read_meta(meta_path)
     scenario = _require(meta, "scenario", str, meta_path)
     if scenario not in SCENARIOS:
-        raise CheckpointError(f"{meta_path}: unknown scenario {scenario!r}")
+        raise CheckpointError(f"{meta_path}: unknown scenario {scenario[:50]!r}")
     spec = SCENARIOS[scenario]
     if _require(meta, "profile", str, meta_path) not in PROFILES:
-        raise CheckpointError(f"{meta_path}: unknown profile {meta['profile']!r}")
+        raise CheckpointError(f"{meta_path}: unknown profile {meta['profile'][:50]!r}")
     hidden = _require(meta, "hidden", list, meta_path)
-    if not hidden or not all(isinstance(h, int) and not isinstance(h, bool) and h > 0 for h in hidden):
-        raise CheckpointError(f"{meta_path}: hidden must be a list of positive integers, got {hidden!r}")
-    entries = _require(meta, "agents", list, meta_path)
-    agents = []
-    for entry in entries:
-        if not isinstance(entry, dict):
-            raise CheckpointError(f"{meta_path}: every entry of 'agents' must be an object")
-        try:
-            agents.append(AgentInfo(str(entry["name"]), str(entry["role"]), str(entry["algorithm"]),
-                                    int(entry["obs_dim"]), int(entry["act_dim"])))
-        except (KeyError, TypeError, ValueError) as error:
-            raise CheckpointError(f"{meta_path}: malformed agent entry {entry!r} ({error})") from None
+    if not hidden or not all(_is_int(h) and h > 0 for h in hidden):
+        raise CheckpointError(f"{meta_path}: hidden must be a list of positive integers, got {str(hidden)[:50]}")
+    for key in ("seed", "episodes"):
+        if _require(meta, key, int, meta_path) < 0:
+            raise CheckpointError(f"{meta_path}: {key} must be zero or positive, got {meta[key]}")
+    _require(meta, "hyperparameters", dict, meta_path)
+    agents = _agents(_require(meta, "agents", list, meta_path), meta_path)
     if [a.name for a in agents] != list(spec.agents):
-        raise CheckpointError(f"{meta_path}: agents {[a.name for a in agents]} do not match {scenario}'s "
+        raise CheckpointError(f"{meta_path}: agents {[a.name[:30] for a in agents][:10]} do not match {scenario}'s "
                               f"{list(spec.agents)}")
     for agent, obs_dim in zip(agents, spec.obs_dims, strict=True):
         if agent.role != spec.role(agent.name):
-            raise CheckpointError(f"{meta_path}: {agent.name} has role {agent.role!r}, {scenario} says "
+            raise CheckpointError(f"{meta_path}: {agent.name} has role {agent.role[:30]!r}, {scenario} says "
                                   f"{spec.role(agent.name)!r}")
         if agent.algorithm not in ALGORITHMS:
-            raise CheckpointError(f"{meta_path}: {agent.name} has unknown algorithm {agent.algorithm!r}")
+            raise CheckpointError(f"{meta_path}: {agent.name} has unknown algorithm {agent.algorithm[:30]!r}")
         if (agent.obs_dim, agent.act_dim) != (obs_dim, spec.act_dim):
             raise CheckpointError(f"{meta_path}: {agent.name} has observation/action sizes "
                                   f"{(agent.obs_dim, agent.act_dim)}, {scenario} has {(obs_dim, spec.act_dim)}")
     expected_hash = _require(meta, "weights_sha256", str, meta_path)
     actual_hash = sha256_file(weights_path)
     if actual_hash != expected_hash:
-        raise CheckpointError(f"{weights_path}: sha256 {actual_hash} does not match meta.json's {expected_hash}; "
-                              "the weights are corrupt or were changed")
+        raise CheckpointError(f"{weights_path}: sha256 {actual_hash} does not match meta.json's "
+                              f"{expected_hash[:64]}; the weights are corrupt or were changed")
+    check_header(weights_path)
     try:
         tensors = load_file(weights_path)
     except (SafetensorError, OSError, ValueError) as error:
@@ -188,7 +285,7 @@ def load_checkpoint(path: str | Path) -> Checkpoint:
             expected[f"actor.{agent.name}.{layer}.bias"] = (fan_out,)
     missing, extra = set(expected) - set(tensors), set(tensors) - set(expected)
     if missing or extra:
-        problem = f"missing {sorted(missing)[:3]}" if missing else f"unexpected {sorted(extra)[:3]}"
+        problem = f"missing {sorted(missing)[:3]}" if missing else f"unexpected {[n[:50] for n in sorted(extra)[:3]]}"
         raise CheckpointError(f"{weights_path}: tensors do not match meta.json ({problem})")
     for name, shape in expected.items():
         tensor = tensors[name]

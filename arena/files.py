@@ -20,20 +20,30 @@ if TYPE_CHECKING:
     import pandas as pd
 
 
+TEMPORARY = ".partial"  # the suffix of a file being written; never a finished result
+
+
 class OutputError(ValueError):
-    """An output folder that cannot be used: it is a file, or it cannot be written."""
+    """An output folder or file that cannot be used: it is a file, or it cannot be written."""
 
 
 def atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Write to a temporary file beside `path`, then rename: readers never see a half-written file."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
+    """Write to a temporary file beside `path`, then rename: readers never see a half-written file, and a write
+    that fails (a full disk, no permission) leaves what was there before. The failure is an OutputError naming
+    the file."""
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=TEMPORARY)
+    except OSError as error:
+        raise OutputError(f"cannot write {path}: {error.strerror or error}") from None
     try:
         with os.fdopen(fd, "wb") as handle:
             handle.write(data)
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as error:
         Path(tmp).unlink(missing_ok=True)
+        if isinstance(error, OSError):
+            raise OutputError(f"cannot write {path}: {error.strerror or error}") from None
         raise
 
 

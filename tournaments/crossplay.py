@@ -23,7 +23,8 @@ import torch
 from agents.checkpoint import Checkpoint
 from agents.policy import TeamPolicy
 from arena.configs import load
-from arena.files import check_directory, writable_directory, write_csv, write_json
+from arena.files import check_directory, write_csv, write_json
+from arena.locks import output_folder
 from tournaments import population
 from tournaments.caching import cached, code_version
 from tournaments.evaluation import EvaluationSettings, evaluate
@@ -169,20 +170,20 @@ def run(scenarios: Sequence[str], paths: Sequence[str | Path], settings: Evaluat
         if progress is not None:
             progress(done)
 
-    if progress is not None:
-        progress(done)
-    episodes = crossplay(cells, settings, execution, on_cell)
-    cached = done.cached
-    writable_directory(out)
-    matrix = matrix_table(episodes)
-    write_csv(episodes, out / "episodes.csv")
-    write_csv(matrix, out / "matrix.csv")
-    write_json(provenance(list(teams), settings=settings.as_dict(), cells=len(cells), computed=len(cells) - cached,
-                          cached=cached, wall_time_s=round(time.perf_counter() - started, 3),
-                          cache=str(execution.cache),
-                          population=[{"checkpoint": m.label, "scenario": m.scenario, "sha256": m.sha256,
-                                       "normal_algo": m.algorithm("normal"),
-                                       "adversary_algo": m.algorithm("adversary")}
-                                      for ms in teams.values() for m in ms]),
-               out / "run.json")
+    with output_folder(out):  # another run writing to `out` is refused before any work
+        if progress is not None:
+            progress(done)
+        episodes = crossplay(cells, settings, execution, on_cell)
+        cached = done.cached
+        matrix = matrix_table(episodes)
+        write_csv(episodes, out / "episodes.csv")
+        write_csv(matrix, out / "matrix.csv")
+        write_json(provenance(list(teams), settings=settings.as_dict(), cells=len(cells),
+                              computed=len(cells) - cached, cached=cached,
+                              wall_time_s=round(time.perf_counter() - started, 3), cache=str(execution.cache),
+                              population=[{"checkpoint": m.label, "scenario": m.scenario, "sha256": m.sha256,
+                                           "normal_algo": m.algorithm("normal"),
+                                           "adversary_algo": m.algorithm("adversary")}
+                                          for ms in teams.values() for m in ms]),
+                   out / "run.json")
     return Outcome(out, matrix, algorithm_table(matrix), len(cells), cached)

@@ -37,7 +37,8 @@ from agents.rollout import Rollout
 from arena.configs import SET_SIZE, load
 from arena.devices import device_setting
 from arena.envs import BatchedEnv
-from arena.files import check_directory, writable_directory, write_csv, write_json
+from arena.files import check_directory, write_csv, write_json
+from arena.locks import output_folder
 from arena.profiles import profile_setting
 from arena.settings import setting
 from tournaments import population
@@ -335,7 +336,7 @@ def run(victim: str, paths: Sequence[str | Path], seeds: Sequence[int], settings
             run_progress(RunUpdate(run_id, by_label[run_id.victim].algorithm("normal"), **update))
 
     results: dict[RunId, Any] = {}
-    with ProgressWatch(relay) as watch:
+    with output_folder(out), ProgressWatch(relay) as watch:  # another run writing to `out` is refused at once
         jobs = disruptor_jobs(victims, seeds, settings, execution.cache, watch.callback if run_progress else None)
         done = RunsDone(0, len(jobs), 0, None, None)
         if progress is not None:
@@ -346,18 +347,17 @@ def run(victim: str, paths: Sequence[str | Path], seeds: Sequence[int], settings
                             float(result["final"]["normal_reward"].mean()))
             if progress is not None:
                 progress(done)
-    by_id = {run_id: by_label[run_id.victim] for run_id in results}
-    writable_directory(out)
-    write_csv(curves_table(by_id, results), out / "curves.csv")
-    summary, final_episodes = final_tables(by_id, results)
-    write_csv(summary, out / "final.csv")
-    write_csv(final_episodes, out / "final_episodes.csv")
-    for run_id, result in results.items():
-        write_disruptor(out / disruptor_folder(by_id[run_id], run_id.seed), result)
-    write_json(provenance(sorted({m.scenario for m in victims}), settings=settings.as_dict(), runs=len(results),
-                          cached=done.cached, wall_time_s=round(time.perf_counter() - started, 3),
-                          cache=str(execution.cache), victims=[{"checkpoint": m.label, "scenario": m.scenario,
-                                                                "sha256": m.sha256, "algo": m.algorithm("normal")}
-                                                               for m in victims], seeds=list(seeds)),
-               out / "run.json")
+        by_id = {run_id: by_label[run_id.victim] for run_id in results}
+        write_csv(curves_table(by_id, results), out / "curves.csv")
+        summary, final_episodes = final_tables(by_id, results)
+        write_csv(summary, out / "final.csv")
+        write_csv(final_episodes, out / "final_episodes.csv")
+        for run_id, result in results.items():
+            write_disruptor(out / disruptor_folder(by_id[run_id], run_id.seed), result)
+        write_json(provenance(sorted({m.scenario for m in victims}), settings=settings.as_dict(), runs=len(results),
+                              cached=done.cached, wall_time_s=round(time.perf_counter() - started, 3),
+                              cache=str(execution.cache),
+                              victims=[{"checkpoint": m.label, "scenario": m.scenario, "sha256": m.sha256,
+                                        "algo": m.algorithm("normal")} for m in victims], seeds=list(seeds)),
+                   out / "run.json")
     return Outcome(out, summary, victim_table(summary), len(results), done.cached)

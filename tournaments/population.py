@@ -4,11 +4,13 @@ A team is the normal side or the adversary side of one checkpoint; it is labelle
 were trained with (`meta.json`), so results aggregate per algorithm over seeds. A population is given as paths:
 a checkpoint directory, or a folder searched recursively for checkpoints. The search skips `intermediate/`
 folders (the snapshots `arena train` writes on the way) and disruptor checkpoints (`arena disrupt` outputs,
-whose normal side is a frozen copy of a victim); name such a checkpoint's directory to include it.
+whose normal side is a frozen copy of a victim); name such a checkpoint's directory to include it. The search stays
+inside the folder it is given: a symlink out of it is refused, not followed.
 """
 
 from __future__ import annotations
 
+import os
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -58,20 +60,27 @@ def _is_checkpoint(directory: Path) -> bool:
 
 
 def find_checkpoints(path: Path) -> list[Path]:
-    """`path` itself if it is a checkpoint, else every checkpoint below it (see the module docstring)."""
+    """`path` itself if it is a checkpoint, else every checkpoint below it (see the module docstring); hidden
+    folders (a checkpoint being written is one) are skipped, and a symlink that leads out of `path` is refused."""
     if not path.exists():
         raise PopulationError(f"population path {path} does not exist")
     if not path.is_dir():
         raise PopulationError(f"population path {path} is a file; give a checkpoint directory or a folder of them")
     if _is_checkpoint(path):
         return [path]
+    root = path.resolve()
     found = []
-    for meta in sorted(path.rglob(META)):
-        directory = meta.parent
-        if SKIPPED_FOLDERS & set(directory.relative_to(path).parts):
-            continue
-        found.append(directory)
-    return found
+    for folder, subfolders, files in os.walk(path):  # symlinked folders are listed, never entered
+        here = Path(folder)
+        for name in (*subfolders, *files):
+            link = here / name
+            if link.is_symlink() and not link.resolve().is_relative_to(root):
+                raise PopulationError(f"population path {path}: {link} is a symlink to {link.resolve()}, outside "
+                                      f"{path}; name what it points to as a population path of its own")
+        subfolders[:] = [name for name in subfolders if name not in SKIPPED_FOLDERS and not name.startswith(".")]
+        if META in files:
+            found.append(here)
+    return sorted(found)
 
 
 def load_population(paths: Sequence[str | Path], scenarios: Iterable[str] = NAMES) -> list[Member]:

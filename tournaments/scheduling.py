@@ -1,10 +1,11 @@
 """Running independent jobs (cross-play cells, disruptor runs) through joblib, on local processes or a dask cluster.
 
 Jobs are calls of a cached function (see `tournaments.caching`). Those already in the cache are loaded in the
-calling process and never shipped; the rest run through `joblib.Parallel`, with the loky backend (local
-processes, `jobs` of them, each with its share of the cores) or joblib's dask backend on the
-`distributed.Client` of `scheduler` (e.g. ``tcp://host:8786``). Workers store each result in the cache as
-soon as it is finished, so on a cluster the cache folder must be on a file system every worker sees.
+calling process and never shipped; an entry the cache rejects is computed again. The rest run through
+`joblib.Parallel`, with the loky backend (local processes, `jobs` of them, each with its share of the cores) or
+joblib's dask backend on the `distributed.Client` of `scheduler` (e.g. ``tcp://host:8786``). Workers store each
+result in the cache as soon as it is finished, so on a cluster the cache folder must be on a file system every
+worker sees; a job lost with its worker is run again by dask on another.
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ from joblib import Parallel, delayed, parallel_config
 
 from arena.files import atomic_write_bytes
 from arena.settings import setting
-from tournaments.caching import DEFAULT_CACHE
+from tournaments.caching import DEFAULT_CACHE, CachedFunction, CacheError
 
 BACKENDS = ("loky", "dask")
 Id = TypeVar("Id", bound=Hashable)  # what the caller knows a job as (CellId, RunId)
@@ -56,11 +57,11 @@ class Job(Generic[Id]):
     """One call of a cached function: `function(**kwargs)`, known to the caller as `id`."""
 
     id: Id
-    function: Any  # a joblib MemorizedFunc
+    function: CachedFunction
     kwargs: dict[str, Any] = field(default_factory=dict)
 
     def is_cached(self) -> bool:
-        return bool(self.function.check_call_in_cache(**self.kwargs))
+        return self.function.contains(self.kwargs)
 
 
 def _execute(index: int, function: Callable[..., Any], args: Sequence[Any], threads: int | None
@@ -96,10 +97,9 @@ def run_jobs(jobs: Sequence[Job[Id]], execution: Execution) -> Iterator[tuple[Id
             pending.append((job, force))
             continue
         try:
-            result = job.function.call_and_shelve(**job.kwargs).get()
-        except Exception as error:  # a damaged entry (any unpickling error): compute it again and overwrite it
-            warnings.warn(f"the cached result of {job.id} could not be read ({type(error).__name__}); "
-                          "recomputing it", stacklevel=2)
+            result = job.function.load(job.kwargs)
+        except CacheError as error:  # damaged or planted: never trusted, computed again and replaced
+            warnings.warn(f"the cached result of {job.id} was rejected ({error}); recomputing it", stacklevel=2)
             pending.append((job, True))
             continue
         yield job.id, result, False
@@ -108,8 +108,8 @@ def run_jobs(jobs: Sequence[Job[Id]], execution: Execution) -> Iterator[tuple[Id
         yield pending[i][0].id, result, True
 
 
-def _cached_call(function: Any, kwargs: dict[str, Any], overwrite: bool) -> Any:
-    return function.call(**kwargs)[0] if overwrite else function(**kwargs)
+def _cached_call(function: CachedFunction, kwargs: dict[str, Any], overwrite: bool) -> Any:
+    return function.compute(kwargs, overwrite)
 
 
 def run_calls(calls: Sequence[tuple[Callable[..., Any], Sequence[Any]]], execution: Execution

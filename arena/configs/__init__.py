@@ -17,12 +17,15 @@ from pathlib import Path
 
 import numpy as np
 
+from arena.array_files import ArrayFileError, read_npz
 from arena.scenarios import canonical_name, get
 
 SET_SIZE = 2500
 FIELDS = ("agent_pos", "landmark_pos", "goal", "key", "index")
 DATA = "data"
 MANIFEST = "manifest.json"
+FILE_LIMIT = 64 << 20  # bytes of arrays a configuration file may declare (a shipped set holds under 1 MB)
+MANIFEST_LIMIT = 1 << 20
 
 
 class ConfigSetError(ValueError):
@@ -107,27 +110,35 @@ def data_dir() -> Path:
     return Path(str(resources.files("arena.configs").joinpath(DATA)))
 
 
-def manifest() -> dict[str, dict[str, object]]:
-    path = data_dir() / MANIFEST
+def manifest(directory: Path | None = None) -> dict[str, dict[str, object]]:
+    """The manifest of the sets in `directory` (default: the shipped ones): per scenario its file and sha256."""
+    path = (directory if directory is not None else data_dir()) / MANIFEST
     try:
-        return json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as error:
+        if path.stat().st_size > MANIFEST_LIMIT:
+            raise ConfigSetError(f"cannot read the configuration manifest {path}: larger than {MANIFEST_LIMIT} "
+                                 "bytes")
+        entries = json.loads(path.read_bytes().decode("utf-8"))
+    except (OSError, UnicodeDecodeError, RecursionError, json.JSONDecodeError) as error:
         raise ConfigSetError(f"cannot read the configuration manifest {path}: {error}") from None
+    if not isinstance(entries, dict) or not all(isinstance(entry, dict) for entry in entries.values()):
+        raise ConfigSetError(f"cannot read the configuration manifest {path}: expected an object of objects")
+    return entries
 
 
 def read(path: Path, scenario: str) -> ConfigSet:
-    """A ConfigSet from an .npz file, refusing pickled objects and malformed arrays."""
+    """A ConfigSet from an .npz file, refusing pickled objects, forged sizes and malformed arrays; ConfigSetError
+    naming the file otherwise."""
     try:
-        with np.load(path, allow_pickle=False) as arrays:
-            missing = [field for field in FIELDS if field not in arrays]
-            if missing:
-                raise ConfigSetError(f"{path}: missing arrays {', '.join(missing)}")
-            fields = {field: arrays[field] for field in FIELDS}
-    except ConfigSetError:
-        raise
-    except (OSError, ValueError) as error:
-        raise ConfigSetError(f"{path}: not a readable configuration file ({error})") from None
-    return ConfigSet(scenario, **fields)
+        arrays = read_npz(path, FILE_LIMIT)
+    except ArrayFileError as error:
+        raise ConfigSetError(f"{error}; not a readable configuration file") from None
+    missing = [field for field in FIELDS if field not in arrays]
+    if missing:
+        raise ConfigSetError(f"{path}: missing arrays {', '.join(missing)}")
+    try:
+        return ConfigSet(scenario, **{field: arrays[field] for field in FIELDS})
+    except ConfigSetError as error:
+        raise ConfigSetError(f"{path}: {error}") from None
 
 
 def load(name: str) -> ConfigSet:
@@ -137,15 +148,28 @@ def load(name: str) -> ConfigSet:
 
 @cache
 def _load(scenario: str) -> ConfigSet:
-    entry = manifest().get(scenario)
+    return load_set(data_dir(), scenario)
+
+
+def load_set(directory: Path, scenario: str) -> ConfigSet:
+    """`scenario`'s set as the manifest in `directory` lists it: its file (a plain name in `directory`), checked
+    against the manifest's sha256."""
+    entries = manifest(directory)
+    where = directory / MANIFEST
+    entry = entries.get(scenario)
     if entry is None:
-        raise ConfigSetError(f"the configuration manifest has no entry for {scenario}")
-    path = data_dir() / str(entry["file"])
+        raise ConfigSetError(f"{where}: the configuration manifest has no entry for {scenario}")
+    file, expected = entry.get("file"), entry.get("sha256")
+    if not isinstance(file, str) or not isinstance(expected, str):
+        raise ConfigSetError(f"{where}: {scenario}'s entry needs a file name and a sha256")
+    path = directory / file
+    if Path(file).name != file or file in ("", ".", "..") or path.is_symlink():
+        raise ConfigSetError(f"{where}: {scenario}'s file {file!r} must be a plain file name in {directory}")
     configs = read(path, scenario)
-    if configs.sha256 != entry["sha256"]:
+    if configs.sha256 != expected:
         raise ConfigSetError(f"{path}: content sha256 {configs.sha256} does not match the manifest's "
-                             f"{entry['sha256']}; the file is corrupt or was changed (run `arena configs verify`)")
+                             f"{expected}; the file is corrupt or was changed (run `arena configs verify`)")
     return configs
 
 
-__all__ = ["SET_SIZE", "ConfigSet", "ConfigSetError", "load", "manifest", "read"]
+__all__ = ["SET_SIZE", "ConfigSet", "ConfigSetError", "load", "load_set", "manifest", "read"]
