@@ -15,8 +15,8 @@ import json
 import math
 import os
 import platform
+import secrets
 import shutil
-import tempfile
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -95,9 +95,9 @@ def write_checkpoint(directory: Path, actors: dict[str, Tensor], meta: dict[str,
     if directory.exists():
         _write_pair(directory, actors, meta)
         return
+    staging = directory.parent / f".{directory.name}.{secrets.token_hex(6)}{TEMPORARY}"
     try:
-        directory.parent.mkdir(parents=True, exist_ok=True)
-        staging = Path(tempfile.mkdtemp(dir=directory.parent, prefix=f".{directory.name}.", suffix=TEMPORARY))
+        staging.mkdir(parents=True)  # mode 0777 less the umask, as any new folder
     except OSError as error:
         raise OutputError(f"cannot write the checkpoint {directory}: {error.strerror or error}") from None
     try:

@@ -3,11 +3,12 @@
 `--episodes` counts episodes over all parallel worlds; transitions are counted one per world and step, and an
 update round runs for every `update_every` transitions once `learning_starts` have been stored, so a run equals
 the paper's in data and in number of updates whatever the number of worlds. A run writes, in its directory:
-the checkpoint (`weights.safetensors`, `meta.json`), `curve.csv` (mean episode reward per agent every
-`log_every` episodes), intermediate checkpoints under `intermediate/`, and `training_state.safetensors` with
-`training_state.json` (critics, targets, optimisers, replay buffer, random generators), from which `resume`
-continues bit for bit. The collect-and-update loop and its seeding are `agents.rollout`'s, shared with the
-disruptive adversaries.
+`curve.csv` (mean episode reward per agent every `log_every` episodes), intermediate checkpoints under
+`intermediate/`, `training_state.safetensors` with `training_state.json` (critics, targets, optimisers, replay
+buffer, random generators, counters), from which `resume` continues bit for bit, and, once the run is finished,
+its checkpoint (`weights.safetensors`, `meta.json`). Every file appears whole or not at all, so a run killed at
+any moment resumes from its last saved state. The collect-and-update loop and its seeding are `agents.rollout`'s,
+shared with the disruptive adversaries.
 """
 
 from __future__ import annotations
@@ -18,8 +19,10 @@ import time
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Any
 
 import torch
+from safetensors import SafetensorError, safe_open
 from safetensors.torch import load_file
 from torch import Tensor
 
@@ -28,14 +31,16 @@ from agents.learner import ALGORITHMS, Hyperparameters
 from agents.rollout import Rollout
 from arena.devices import check_compiler, check_device, device_setting
 from arena.files import write_json, write_rows
+from arena.locks import output_folder
 from arena.profiles import get_profile, profile_setting
 from arena.scenarios import get
 from arena.settings import setting
 
-__all__ = ["Progress", "Run", "TrainConfig", "train", "train_seeds", "untrained_checkpoint"]
+__all__ = ["Progress", "Run", "TrainConfig", "saved_episodes", "train", "train_seeds", "untrained_checkpoint"]
 
 STATE = "training_state.safetensors"
 STATE_META = "training_state.json"
+STATE_KEY = "training_state"  # the counters' key in the state file's safetensors metadata
 CURVE = "curve.csv"
 
 
@@ -142,20 +147,17 @@ class Run(Rollout):
             tensors[f"rng.env.{num_envs}"] = env.generator.get_state()
         return tensors
 
-    def save(self, out: Path) -> None:
-        write_checkpoint(out, self.learner.actor_tensors(), self.meta())
-        save_tensors(out / STATE, self.training_tensors())
+    def save_state(self, out: Path) -> None:
+        """The resumable state, as one file: the tensors, and the counters in its metadata, so that no kill between
+        two writes can pair tensors with other counters. training_state.json repeats the counters for readers."""
         state = {"config": self.config.as_dict(), "episodes": self.episodes, "transitions": self.transitions,
                  "update_rounds": self.update_rounds, "wall_time_s": self.wall_time, "cursor": self.replay.cursor,
                  "envs": sorted(self.envs)}
+        save_tensors(out / STATE, self.training_tensors(), {STATE_KEY: json.dumps(state)})
         write_json(state, out / STATE_META)
 
     def restore(self, out: Path) -> None:
-        try:
-            state = json.loads((out / STATE_META).read_text())
-            tensors = load_file(out / STATE)
-        except (OSError, ValueError) as error:
-            raise CheckpointError(f"{out}: no resumable training state ({error})") from None
+        state, tensors = read_state(out)
         if state["config"] != self.config.as_dict():
             raise CheckpointError(f"{out}: the run there was started with other settings; resume it with the "
                                   "same flags or train into a new --out")
@@ -185,6 +187,27 @@ class Run(Rollout):
             self.curve = [row for row in rows if row["episodes"] <= self.episodes]
 
 
+def read_state(out: Path) -> tuple[dict[str, Any], dict[str, Tensor]]:
+    """The counters and tensors of the training state in `out`. The counters come from the tensors' own file;
+    training_state.json only for states written before they were kept there."""
+    try:
+        with safe_open(out / STATE, "pt") as handle:
+            metadata = handle.metadata() or {}
+        tensors = load_file(out / STATE)
+        state = json.loads(metadata[STATE_KEY] if STATE_KEY in metadata else (out / STATE_META).read_text())
+    except (OSError, ValueError, SafetensorError) as error:
+        raise CheckpointError(f"{out}: no resumable training state ({error})") from None
+    return state, tensors
+
+
+def saved_episodes(out: Path) -> int | None:
+    """The episodes behind the resumable state in `out` (None if there is none): where `--resume` continues."""
+    try:
+        return int(read_state(out)[0]["episodes"])
+    except CheckpointError:
+        return None
+
+
 def untrained_checkpoint(directory: str | Path, scenario: str, normal_algo: str = "maddpg",
                          adversary_algo: str | None = None, seed: int = 0) -> Path:
     """A checkpoint of freshly initialised actors, written as a trained one would be: a random-policy baseline
@@ -203,36 +226,42 @@ def write_curve(out: Path, rows: list[dict[str, float]]) -> None:
 
 def train(config: TrainConfig, out: str | Path, resume: bool = False,
           progress: Callable[[Progress], None] | None = None) -> Path:
-    """Train one seed into `out`; with `resume`, continue the run whose training state is there."""
+    """Train one seed into `out`; with `resume`, continue the run whose training state is there (or start it if
+    `out` holds no run yet), so the same call finishes a run however often it was interrupted.
+
+    Every `save_every` episodes an intermediate checkpoint and then the training state are saved; the run's own
+    checkpoint is written once, when it finishes. Another process training into `out` is refused."""
     out = Path(out)
-    run = Run(config)
-    if resume:
-        run.restore(out)
-    elif (out / STATE_META).exists() or (out / "meta.json").exists():
-        raise CheckpointError(f"{out} already holds a run; pass --resume to continue it or choose another --out")
-    out.mkdir(parents=True, exist_ok=True)
-    started = time.perf_counter() - run.wall_time
-    recent: list[Tensor] = []
-    steps_window = (time.perf_counter(), run.transitions)
-    while run.episodes < config.episodes:
-        returns = run.run_batch(min(config.num_envs, config.episodes - run.episodes))
-        recent.append(returns)
-        run.wall_time = time.perf_counter() - started
-        if run.episodes % config.log_every < returns.shape[0] or run.episodes == config.episodes:
-            run.curve.append(run.curve_row(torch.cat(recent)[-config.log_every:]))
-            write_curve(out, run.curve)
-            recent = []
-        if run.episodes % config.save_every < returns.shape[0] and run.episodes < config.episodes:
-            run.save(out)
-            write_checkpoint(out / "intermediate" / f"episode-{run.episodes:07d}", run.learner.actor_tensors(),
-                             run.meta())
-        if progress is not None:
-            now = time.perf_counter()
-            rate = (run.transitions - steps_window[1]) / max(now - steps_window[0], 1e-9)
-            steps_window = (now, run.transitions)
-            progress(Progress(run.episodes, config.episodes, run.transitions, run.update_rounds, rate,
-                              run.team_means(returns)))
-    run.save(out)
+    with output_folder(out):
+        run = Run(config)
+        if resume and ((out / STATE).exists() or (out / "meta.json").exists()):
+            run.restore(out)
+        elif (out / STATE).exists() or (out / STATE_META).exists() or (out / "meta.json").exists():
+            raise CheckpointError(f"{out} already holds a run; pass --resume to continue it or choose another --out")
+        started = time.perf_counter() - run.wall_time
+        recent: list[Tensor] = []
+        steps_window = (time.perf_counter(), run.transitions)
+        while run.episodes < config.episodes:
+            returns = run.run_batch(min(config.num_envs, config.episodes - run.episodes))
+            recent.append(returns)
+            run.wall_time = time.perf_counter() - started
+            if run.episodes % config.log_every < returns.shape[0] or run.episodes == config.episodes:
+                run.curve.append(run.curve_row(torch.cat(recent)[-config.log_every:]))
+                write_curve(out, run.curve)
+                recent = []
+            if run.episodes % config.save_every < returns.shape[0] and run.episodes < config.episodes:
+                # the snapshot before the state, so a resumed run never skips a snapshot
+                write_checkpoint(out / "intermediate" / f"episode-{run.episodes:07d}", run.learner.actor_tensors(),
+                                 run.meta())
+                run.save_state(out)
+            if progress is not None:
+                now = time.perf_counter()
+                rate = (run.transitions - steps_window[1]) / max(now - steps_window[0], 1e-9)
+                steps_window = (now, run.transitions)
+                progress(Progress(run.episodes, config.episodes, run.transitions, run.update_rounds, rate,
+                                  run.team_means(returns)))
+        run.save_state(out)
+        write_checkpoint(out, run.learner.actor_tensors(), run.meta())
     return out
 
 

@@ -30,7 +30,10 @@ class ArrayFileError(ValueError):
 
 def write_npz(path: Path, arrays: Mapping[str, np.ndarray], compressed: bool = False) -> None:
     buffer = io.BytesIO()
-    (np.savez_compressed if compressed else np.savez)(buffer, **arrays)
+    if compressed:
+        np.savez_compressed(buffer, allow_pickle=False, **arrays)
+    else:
+        np.savez(buffer, allow_pickle=False, **arrays)
     atomic_write_bytes(path, buffer.getvalue())
 
 

@@ -43,6 +43,7 @@ class Results:
     final: pd.DataFrame | None = None  # disruption, one row per run
     training: pd.DataFrame | None = None  # `arena train` curves, one row per logged point and checkpoint
     runs: list[dict[str, Any]] = field(default_factory=list)  # provenance: path, kind, run.json
+    mixed: list[str] = field(default_factory=list)  # why the runs are not comparable (`mixed_runs`), if allowed
 
 
 def read_csv(path: Path) -> pd.DataFrame:
@@ -109,8 +110,32 @@ def _training_rows(directory: Path, label: str) -> pd.DataFrame:
                          "reward_adversary_team": curve["reward_adversary_team"]})
 
 
-def load_results(paths: list[Path]) -> Results:
-    """Every run under `paths`, combined by kind; ReportError naming the file on bad input."""
+def mixed_runs(runs: list[dict[str, Any]]) -> list[str]:
+    """Why these runs' numbers are not comparable, one line each naming two runs: made by different code
+    versions, or evaluated on different configuration sets of a scenario (from their run.json)."""
+    problems = []
+    versions: dict[str, str] = {}
+    for run in runs:
+        if isinstance(run["run"].get("code_version"), str):
+            versions.setdefault(run["run"]["code_version"], run["path"])
+    if len(versions) > 1:
+        (a, first), (b, second) = list(versions.items())[:2]
+        problems.append(f"{first} and {second} were made by different code versions ({a}, {b})")
+    sets: dict[str, dict[str, str]] = {}
+    for run in runs:
+        recorded = run["run"].get("configuration_sets")
+        for scenario, digest in (recorded.items() if isinstance(recorded, dict) else ()):
+            sets.setdefault(str(scenario), {}).setdefault(str(digest), run["path"])
+    for scenario, paths in sets.items():
+        if len(paths) > 1:
+            first, second = list(paths.values())[:2]
+            problems.append(f"{first} and {second} were evaluated on different {scenario} configuration sets")
+    return problems
+
+
+def load_results(paths: list[Path], allow_mixed: bool = False) -> Results:
+    """Every run under `paths`, combined by kind; ReportError naming the file on bad input, and naming the runs
+    if they were made by different code versions or on different configuration sets (unless `allow_mixed`)."""
     results = Results()
     episodes, curves, finals, training = [], [], [], []
     trained: set[str] = set()
@@ -138,6 +163,10 @@ def load_results(paths: list[Path]) -> Results:
             elif str(directory) not in trained:
                 trained.add(str(directory))
                 training.append(_training_rows(directory, str(directory)))
+    results.mixed = mixed_runs(results.runs)
+    if results.mixed and not allow_mixed:
+        raise ReportError(f"{results.mixed[0]}; report them separately, or pass --allow-mixed to report them "
+                          "together")
     crossplay_settings = {json.dumps({k: run["run"].get("settings", {}).get(k) for k in COMPARABLE})
                           for run in results.runs if run["kind"] == "crossplay"}
     if len(crossplay_settings) > 1:

@@ -15,7 +15,8 @@ from pathlib import Path
 
 import pandas as pd
 
-from arena.files import writable_directory, write_text
+from arena.files import check_directory, write_text
+from arena.locks import output_folder
 from results import claims, figures, tables
 from results.labels import algorithm_label, scenario_label, scenario_order
 from results.loading import ReportError, Results, load_results, read_json
@@ -140,6 +141,9 @@ def checkpoint_meta(directory: Path) -> dict[str, object]:
 
 def provenance_section(results: Results) -> str:
     lines = ["## Provenance\n"]
+    if results.mixed:
+        lines.append("These runs are not all comparable (reported together with --allow-mixed): "
+                     + "; ".join(results.mixed) + ".\n")
     for run in results.runs:
         info = run["run"]
         lines.append(f"- `{run['path']}` ({run['kind']})" + (f": `{' '.join(map(str, info['command']))}`"
@@ -177,16 +181,21 @@ def provenance_section(results: Results) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_report(paths: list[Path], out: Path) -> list[Path]:
+def write_report(paths: list[Path], out: Path, allow_mixed: bool = False) -> list[Path]:
     """Read the runs at `paths` and write every table, figure and REPORT.md that they support into `out`;
-    ReportError or OutputError, before anything is written, for a run folder that is not one or an unusable
-    `out`."""
+    ReportError or OutputError, before anything is written, for a run folder that is not one, runs made by other
+    code versions or on other configuration sets (unless `allow_mixed`), or an unusable `out`."""
     for path in paths:
         if not Path(path).is_dir():
             raise ReportError(f"{path} does not exist" if not Path(path).exists() else
                               f"{path} is a file, not a run directory")
-    results = load_results(paths)
-    out = writable_directory(out)
+    results = load_results(paths, allow_mixed)
+    check_directory(out)
+    with output_folder(out):
+        return _write(results, out)
+
+
+def _write(results: Results, out: Path) -> list[Path]:
     report = Report(out)
     if results.episodes is not None:
         crossplay_section(report, results.episodes)

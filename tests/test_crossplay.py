@@ -160,9 +160,9 @@ def test_an_unreadable_cache_entry_is_recomputed(zoo, tmp_path) -> None:
     cells = plan(population(zoo, ["keep-away"]))[:1]
     settings = EvaluationSettings(count=20)
     first = crossplay(cells, settings, serial(tmp_path))
-    outputs = list(tmp_path.rglob("output.pkl"))
+    outputs = list(tmp_path.rglob("*.npz"))
     assert len(outputs) == 1
-    outputs[0].write_bytes(b"not a pickle")
-    with pytest.warns(UserWarning, match="could not be read"):
+    outputs[0].write_bytes(b"not an archive")
+    with pytest.warns(UserWarning, match="rejected"):
         again = crossplay(cells, settings, serial(tmp_path))
     pd.testing.assert_frame_equal(first, again, check_exact=True)

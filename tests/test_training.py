@@ -101,8 +101,11 @@ def test_refuses_to_overwrite_or_resume_the_wrong_run(tmp_path) -> None:
         train(tiny(), out)
     with pytest.raises(CheckpointError, match="other settings"):
         train(tiny(seed=5), out, resume=True)
+    (out / "training_state.safetensors").unlink()  # a finished checkpoint without its state (a zoo member)
     with pytest.raises(CheckpointError, match="no resumable training state"):
-        train(tiny(), tmp_path / "empty", resume=True)
+        train(tiny(), out, resume=True)
+    fresh = train(tiny(), tmp_path / "empty", resume=True)  # nothing to resume: the run starts
+    assert weights(fresh).keys() == weights(out).keys()
 
 
 def evaluate_normal_team(policy, n: int = 500, seed: int = 0) -> float:

@@ -80,10 +80,10 @@ def finish(line: str, out: Path, report: bool) -> None:
     if report:
         make_report([out], out / "report")
 
-def make_report(runs: list[Path], out: Path) -> None:
+def make_report(runs: list[Path], out: Path, allow_mixed: bool = False) -> None:
     from results.report import write_report
 
     with one_line_errors():
-        files = write_report(runs, out)
+        files = write_report(runs, out, allow_mixed)
     typer.echo(f"report: {len(files)} files -> {out / 'REPORT.md'}")
 

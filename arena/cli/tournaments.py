@@ -100,6 +100,8 @@ def report(
     runs: Annotated[list[Path], typer.Argument(help="Cross-play, disruption or training run directories (or "
                                                     "folders of them).")],
     out: Annotated[Path | None, typer.Option(help="Report folder (default: the first run's report/).")] = None,
+    allow_mixed: Annotated[bool, typer.Option(help="Report runs made with different configuration sets or code "
+                                                   "versions together.")] = False,
 ) -> None:
     """Tables (CSV, Markdown, LaTeX), Figure-2/3 style plots (PNG, PDF) and REPORT.md from finished runs."""
-    make_report(runs, out if out is not None else runs[0] / "report")
+    make_report(runs, out if out is not None else runs[0] / "report", allow_mixed)

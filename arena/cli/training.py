@@ -36,12 +36,13 @@ def train(
     seeds: Annotated[str | None, typer.Option(help="Comma-separated seeds; each trains into --out/seed-<s>.")] = None,
     jobs: Annotated[int, typer.Option(help="Seeds trained in parallel (joblib processes).")] = 1,
     out: Annotated[Path | None, typer.Option(help="Run directory (default runs/train-<env>-<algos>-<time>).")] = None,
-    resume: Annotated[bool, typer.Option(help="Continue the interrupted run in --out.")] = False,
+    resume: Annotated[bool, typer.Option(help="Continue the run in --out from its training state (or start it "
+                                              "if there is none yet).")] = False,
     *, config: dict[str, Any], hp: dict[str, Any],
 ) -> None:
     """Train MADDPG / M3DDPG / DDPG teams on a scenario and write checkpoints the arena can load."""
     from agents.learner import Hyperparameters
-    from agents.training import TrainConfig, train, train_seeds
+    from agents.training import TrainConfig, saved_episodes, train, train_seeds
     from arena.display import TrainBars
     from arena.files import writable_directory
     from arena.scenarios import canonical_name
@@ -52,13 +53,18 @@ def train(
                                hp=Hyperparameters(**hp))
         out = writable_directory(stamped(out, f"train-{settings.scenario}-{settings.normal_algo}-vs-"
                                               f"{settings.adversary_algo}"))
-        if seeds is None:
-            with TrainBars(settings.scenario, settings.episodes) as bars:
-                path = train(settings, out, resume, progress=bars)
-            typer.echo(f"checkpoint written to {path}")
-            return
-        for path in train_seeds(settings, parse_ints(seeds, "--seeds"), out, jobs, resume):
-            typer.echo(f"trained {path}")
+        try:
+            if seeds is None:
+                with TrainBars(settings.scenario, settings.episodes) as bars:
+                    path = train(settings, out, resume, progress=bars)
+                typer.echo(f"checkpoint written to {path}")
+                return
+            for path in train_seeds(settings, parse_ints(seeds, "--seeds"), out, jobs, resume):
+                typer.echo(f"trained {path}")
+        except KeyboardInterrupt:
+            runs = [out] if seeds is None else sorted(out.glob("seed-*"))
+            saved = ", ".join(f"{run} at episode {saved_episodes(run) or 0}" for run in runs) or "none"
+            fail(f"interrupted; saved training states: {saved}. Run the same command with --resume to continue")
 
 
 

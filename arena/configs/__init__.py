@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from arena.array_files import ArrayFileError, read_npz
+from arena.array_files import ArrayFileError, read_npz, write_npz
 from arena.scenarios import canonical_name, get
 
 SET_SIZE = 2500
@@ -103,7 +103,7 @@ class ConfigSet:
         return digest.hexdigest()
 
     def save(self, path: Path) -> None:
-        np.savez_compressed(path, **{field: getattr(self, field) for field in FIELDS})
+        write_npz(path, {field: getattr(self, field) for field in FIELDS}, compressed=True)
 
 
 def data_dir() -> Path:
