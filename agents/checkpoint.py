@@ -29,7 +29,7 @@ from torch import Tensor
 
 import arena
 from agents.learner import ALGORITHMS
-from arena.files import TEMPORARY, OutputError, atomic_write_bytes, write_json
+from arena.files import TEMPORARY, OutputError, atomic_write_bytes, unwritable, write_json
 from arena.profiles import PROFILES
 from arena.scenarios import SCENARIOS, ScenarioSpec
 
@@ -99,14 +99,16 @@ def write_checkpoint(directory: Path, actors: dict[str, Tensor], meta: dict[str,
     try:
         staging.mkdir(parents=True)  # mode 0777 less the umask, as any new folder
     except OSError as error:
-        raise OutputError(f"cannot write the checkpoint {directory}: {error.strerror or error}") from None
+        raise unwritable(f"the checkpoint {directory}", error) from None
     try:
         _write_pair(staging, actors, meta)
         os.replace(staging, directory)
     except BaseException as error:
         shutil.rmtree(staging, ignore_errors=True)
         if isinstance(error, OSError):
-            raise OutputError(f"cannot write the checkpoint {directory}: {error.strerror or error}") from None
+            raise unwritable(f"the checkpoint {directory}", error) from None
+        if isinstance(error, OutputError):  # named by the hidden folder's file: name the checkpoint instead
+            raise OutputError(f"cannot write the checkpoint {directory}: {error.reason}", error.reason) from None
         raise
 
 
@@ -219,7 +221,7 @@ def check_header(weights_path: Path) -> None:
         if not isinstance(info, dict) or set(info) != {"dtype", "shape", "data_offsets"}:
             raise CheckpointError(f"{weights_path}: malformed header entry for {name!r}")
         dtype, shape, offsets = info["dtype"], info["shape"], info["data_offsets"]
-        if dtype not in ITEMSIZES:
+        if not isinstance(dtype, str) or dtype not in ITEMSIZES:
             raise CheckpointError(f"{weights_path}: {name} has dtype {str(dtype)[:20]}, expected a float "
                                   f"({' or '.join(ITEMSIZES)})")
         if not isinstance(shape, list) or not all(_is_int(d) and d >= 0 for d in shape):

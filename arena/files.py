@@ -24,7 +24,16 @@ TEMPORARY = ".partial"  # the suffix of a file being written; never a finished r
 
 
 class OutputError(ValueError):
-    """An output folder or file that cannot be used: it is a file, or it cannot be written."""
+    """An output folder or file that cannot be used: it is a file, or it cannot be written (`reason`: why)."""
+
+    def __init__(self, message: str, reason: str = "") -> None:
+        super().__init__(message)
+        self.reason = reason or message
+
+
+def unwritable(what: str, error: OSError) -> OutputError:
+    reason = error.strerror or str(error)
+    return OutputError(f"cannot write {what}: {reason}", reason)
 
 
 def atomic_write_bytes(path: Path, data: bytes) -> None:
@@ -37,7 +46,7 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
         # created like any new file (mode 0666 less the umask), so others can read a shared cache or results
         fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
     except OSError as error:
-        raise OutputError(f"cannot write {path}: {error.strerror or error}") from None
+        raise unwritable(str(path), error) from None
     try:
         with os.fdopen(fd, "wb") as handle:
             handle.write(data)
@@ -45,7 +54,7 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
     except BaseException as error:
         tmp.unlink(missing_ok=True)
         if isinstance(error, OSError):
-            raise OutputError(f"cannot write {path}: {error.strerror or error}") from None
+            raise unwritable(str(path), error) from None
         raise
 
 

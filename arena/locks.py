@@ -17,7 +17,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-from arena.files import OutputError
+from arena.files import OutputError, unwritable
 
 FOLDER_LOCK = ".arena.lock"
 
@@ -28,7 +28,7 @@ def _acquire(path: Path, wait: bool) -> int | None:
         try:
             fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o644)
         except OSError as error:
-            raise OutputError(f"cannot lock {path}: {error.strerror or error}") from None
+            raise unwritable(f"the lock {path}", error) from None
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | (0 if wait else fcntl.LOCK_NB))
         except BlockingIOError:
@@ -68,7 +68,7 @@ def output_folder(folder: Path) -> Iterator[Path]:
     try:
         folder.mkdir(parents=True, exist_ok=True)
     except OSError as error:
-        raise OutputError(f"cannot write to the output folder {folder}: {error.strerror or error}") from None
+        raise unwritable(f"to the output folder {folder}", error) from None
     path = folder / FOLDER_LOCK
     fd = _acquire(path, wait=False)
     if fd is None:

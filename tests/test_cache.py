@@ -87,7 +87,8 @@ calls: list[int] = []
 
 def test_entries_round_trip_and_are_keyed_by_content(tmp_path) -> None:
     function = cached(double, tmp_path, ignore=["note"])
-    stored = function.compute({"x": 3, "note": "a"})
+    stored, computed = function.compute({"x": 3, "note": "a"})
+    assert computed
     loaded = function.load({"x": 3, "note": "ignored, not in the key"})
     assert loaded["x"] == 3 and loaded["nested"][0] == {"flag": True, "none": None}
     assert loaded["nested"][1][0] == 1.5 and np.isnan(loaded["nested"][1][1])
@@ -129,11 +130,14 @@ def test_a_second_run_waits_for_the_entry_another_is_computing(tmp_path) -> None
     calls.clear()
     done = {}
     with exclusive(path.with_suffix(".lock")):  # another run is computing this entry
-        waiter = threading.Thread(target=lambda: done.setdefault("result", function.compute({"x": 2})))
+        def second_run() -> None:
+            done["result"], done["computed"] = function.compute({"x": 2})
+
+        waiter = threading.Thread(target=second_run)
         waiter.start()
         time.sleep(0.3)
         assert waiter.is_alive() and not done  # it waits for the entry rather than compute it too
         function.store({"x": 2}, double(2))  # the other run finishes
     waiter.join(10)
-    assert calls == [2] and done["result"]["x"] == 2  # computed once, by the other run
+    assert calls == [2] and done["result"]["x"] == 2 and not done["computed"]  # computed once, by the other run
     assert not path.with_suffix(".lock").exists()

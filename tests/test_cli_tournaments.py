@@ -1,14 +1,11 @@
-"""`arena crossplay` and `arena disrupt` as a user drives them: outputs, resumption after a kill, a dask cluster,
-and bad input refused in one line with results already in --out untouched."""
+"""`arena crossplay` and `arena disrupt` as a user drives them: outputs, the cache, and bad input refused in one
+line with results already in --out untouched (kills, concurrent runs and a dask cluster: tests/test_faults.py)."""
 
 from __future__ import annotations
 
 import json
-import os
-import signal
 import subprocess
 import sys
-import time
 
 import pandas as pd
 import pytest
@@ -61,44 +58,6 @@ def test_crossplay_writes_tables_and_a_rerun_comes_from_the_cache(zoo, tmp_path)
     assert again.returncode == 0, again.stderr
     assert "8 cells (8 from the cache)" in again.stdout
     pd.testing.assert_frame_equal(pd.read_csv(out / "episodes.csv"), episodes)
-
-
-def test_a_killed_crossplay_resumes_without_redoing_finished_cells(tmp_path) -> None:
-    zoo = tmp_path / "zoo"
-    for seed in range(4):
-        untrained_checkpoint(zoo / f"pp-{seed}", "predator-prey", "maddpg", seed=seed)
-    cache = tmp_path / "cache"
-    args = [sys.executable, "-m", "arena.cli", "crossplay", "--envs", "predator-prey", "--population", str(zoo),
-            "--jobs", "1", "--out", str(tmp_path / "out"), "--cache", str(cache)]
-    process = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    deadline = time.monotonic() + 120
-    while not list(cache.rglob("output.pkl")) and time.monotonic() < deadline and process.poll() is None:
-        time.sleep(0.01)
-    os.kill(process.pid, signal.SIGKILL)
-    process.wait()
-    finished = len(list(cache.rglob("output.pkl")))
-    assert 1 <= finished < 16, "the process should have been killed part-way"
-    assert not (tmp_path / "out" / "episodes.csv").exists()
-    assert not [p for p in cache.rglob("*") if p.is_file() and ".pkl." in p.name]  # no half-written entries
-    done = arena(*args[3:])
-    assert done.returncode == 0, done.stderr
-    assert f"16 cells ({finished} from the cache)" in done.stdout
-    assert len(pd.read_csv(tmp_path / "out" / "episodes.csv")) == 16 * 2500
-
-
-def test_crossplay_on_a_dask_cluster_matches_local_processes(zoo, tmp_path) -> None:
-    import distributed
-
-    common = ["crossplay", "--envs", "keep-away", "--population", str(zoo), "--configs", "40"]
-    local = arena(*common, "--out", str(tmp_path / "local"), "--cache", str(tmp_path / "cache-local"))
-    assert local.returncode == 0, local.stderr
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
-                                  protocol="tcp") as cluster:
-        done = arena(*common, "--backend", "dask", "--scheduler", cluster.scheduler_address, "--out",
-                     str(tmp_path / "dask"), "--cache", str(tmp_path / "cache-dask"))
-        assert done.returncode == 0, done.stderr
-    pd.testing.assert_frame_equal(pd.read_csv(tmp_path / "dask" / "episodes.csv"),
-                                  pd.read_csv(tmp_path / "local" / "episodes.csv"))
 
 
 def test_disrupt_trains_against_frozen_teams_and_writes_curves(zoo, tmp_path) -> None:

@@ -148,17 +148,17 @@ class CachedFunction:
         write_npz(self.path(kwargs), {**arrays, DOCUMENT: np.frombuffer(text, dtype=np.uint8)})
         return decode(json.loads(text)["result"], arrays)
 
-    def compute(self, kwargs: dict[str, Any], overwrite: bool = False) -> Any:
-        """In a worker: the result, computed and stored, unless (without `overwrite`) another run stored it
-        while this one waited for the entry's lock."""
+    def compute(self, kwargs: dict[str, Any], overwrite: bool = False) -> tuple[Any, bool]:
+        """In a worker: (the result, True) computed and stored, or (the result, False) if, without `overwrite`,
+        another run stored it while this one waited for the entry's lock."""
         path = self.path(kwargs)
         with exclusive(path.with_suffix(".lock")):
             if not overwrite and path.is_file():
                 try:
-                    return self.load(kwargs)
+                    return self.load(kwargs), False
                 except CacheError:
                     pass  # damaged: computed again below, and replaced
-            return self.store(kwargs, self.function(**kwargs))
+            return self.store(kwargs, self.function(**kwargs)), True
 
 
 def cached(function: Callable[..., Any], location: str | Path, ignore: list[str]) -> CachedFunction:

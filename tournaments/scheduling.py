@@ -89,7 +89,8 @@ def check_backend(backend: str, scheduler: str | None, jobs: int) -> None:
 
 def run_jobs(jobs: Sequence[Job[Id]], execution: Execution) -> Iterator[tuple[Id, Any, bool]]:
     """Yield (job id, result, whether it was computed now) for every job: cached ones first, the others as
-    they finish, in any order. `execution.force` recomputes (and re-stores) every job."""
+    they finish, in any order (one that another run stored meanwhile counts as cached). `execution.force`
+    recomputes (and re-stores) every job."""
     force = execution.force
     pending: list[tuple[Job[Id], bool]] = []  # (job, whether to overwrite its cache entry)
     for job in jobs:
@@ -104,11 +105,11 @@ def run_jobs(jobs: Sequence[Job[Id]], execution: Execution) -> Iterator[tuple[Id
             continue
         yield job.id, result, False
     calls = [(_cached_call, (job.function, job.kwargs, overwrite)) for job, overwrite in pending]
-    for i, result in run_calls(calls, execution):
-        yield pending[i][0].id, result, True
+    for i, (result, computed) in run_calls(calls, execution):
+        yield pending[i][0].id, result, computed
 
 
-def _cached_call(function: CachedFunction, kwargs: dict[str, Any], overwrite: bool) -> Any:
+def _cached_call(function: CachedFunction, kwargs: dict[str, Any], overwrite: bool) -> tuple[Any, bool]:
     return function.compute(kwargs, overwrite)
 
 

@@ -50,7 +50,7 @@ class ConfigSet:
     def __post_init__(self) -> None:
         spec = get(self.scenario)
         object.__setattr__(self, "scenario", spec.name)
-        n = len(self.index)
+        n = np.shape(self.index)[0] if np.ndim(self.index) == 1 else -1  # -1: no shape matches, the check says so
         shapes = {
             "agent_pos": ((n, spec.num_agents, 2), np.float64),
             "landmark_pos": ((n, spec.num_landmarks, 2), np.float64),
