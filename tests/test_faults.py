@@ -25,6 +25,7 @@ import pytest
 import torch
 from typer.testing import CliRunner
 
+from agents import training
 from agents.checkpoint import load_checkpoint
 from agents.learner import Hyperparameters
 from agents.training import STATE, TrainConfig, read_state, saved_episodes, train, untrained_checkpoint
@@ -320,6 +321,26 @@ def test_a_denied_write_is_one_line_and_the_run_resumes(train_reference, tmp_pat
         f"error: cannot write the checkpoint {out / 'intermediate' / 'episode-0000200'}: Permission denied"
     assert saved_episodes(out) == 100 and not [p for p in out.rglob("*") if TEMPORARY in p.name]
     assert_nothing_half_written(out)
+    once_more("train", *TINY_TRAIN, "--out", str(out))
+    assert_same_training(out, train_reference)
+
+
+def test_a_kill_between_the_training_states_two_files_loses_nothing(train_reference, tmp_path, monkeypatch) -> None:
+    """The state's tensors are written, then its JSON copy: a kill between the two must not pair the new tensors
+    with the old counters (the counters that count are inside the tensors' file)."""
+    out, real = tmp_path / "run", training.write_json
+
+    def killed_before_the_second_copy(data, path) -> None:
+        if path.name == "training_state.json" and data["episodes"] == 200:
+            raise KeyboardInterrupt
+        real(data, path)
+
+    monkeypatch.setattr(training, "write_json", killed_before_the_second_copy)
+    with one_thread():
+        cut = CliRunner().invoke(app, ["train", *TINY_TRAIN, "--out", str(out)])
+    monkeypatch.setattr(training, "write_json", real)
+    assert cut.exit_code == 1 and "interrupted" in cut.stderr, cut.output
+    assert state_episodes(out) == 100 and saved_episodes(out) == 200  # the two files disagree
     once_more("train", *TINY_TRAIN, "--out", str(out))
     assert_same_training(out, train_reference)
 

@@ -3,10 +3,13 @@
 from __future__ import annotations
 
 import json
+import re
 
 import pandas as pd
 import pytest
+from typer.testing import CliRunner
 
+from arena.cli import app
 from results.loading import ReportError, load_results
 from results.report import write_report
 from tests.test_tables import PAPER, synthetic_episodes
@@ -105,3 +108,24 @@ def test_bad_runs_name_the_problem(damage, tmp_path) -> None:
         match = "no cross-play, disruption or training results"
     with pytest.raises(ReportError, match=match):
         write_report(paths, tmp_path / "report")
+
+
+def test_runs_of_other_code_or_configuration_sets_are_not_mixed_unless_asked(tmp_path) -> None:
+    same = [crossplay_run(tmp_path / "a"), crossplay_run(tmp_path / "b")]
+    assert load_results(same).mixed == []
+    for name, change, problem in (("other-code", {"code_version": "other"},
+                                   "made by different code versions (test, other)"),
+                                  ("other-set", {"configuration_sets": {"keep-away": "def"}},
+                                   "evaluated on different keep-away configuration sets")):
+        run = crossplay_run(tmp_path / name)
+        (run / "run.json").write_text(json.dumps({**json.loads((run / "run.json").read_text()), **change}))
+        with pytest.raises(ReportError, match=re.escape(f"{same[0]} and {run} were {problem}") + ".*--allow-mixed"):
+            load_results([same[0], run])
+        assert load_results([same[0], run], allow_mixed=True).mixed == [f"{same[0]} and {run} were {problem}"]
+        done = CliRunner().invoke(app, ["report", str(same[0]), str(run), "--out", str(tmp_path / "report")])
+        assert done.exit_code == 1 and done.stderr.count("\n") == 1 and problem in done.stderr
+        assert not (tmp_path / "report").exists()
+    other_scenario = crossplay_run(tmp_path / "pp")
+    (other_scenario / "run.json").write_text(json.dumps({**json.loads((other_scenario / "run.json").read_text()),
+                                                         "configuration_sets": {"predator-prey": "xyz"}}))
+    assert load_results([same[0], other_scenario]).mixed == []  # sets of different scenarios do not clash
