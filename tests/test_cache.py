@@ -16,6 +16,7 @@ import pytest
 
 from agents.training import untrained_checkpoint
 from arena.array_files import ArrayFileError, read_npz
+from arena.files import TEMPORARY
 from arena.locks import exclusive
 from tournaments.caching import CacheError, cached
 from tournaments.crossplay import crossplay, plan
@@ -127,6 +128,9 @@ def test_forged_sizes_are_refused_before_allocation(tmp_path) -> None:
 def test_a_second_run_waits_for_the_entry_another_is_computing(tmp_path) -> None:
     function = cached(double, tmp_path, ignore=[])
     path = function.path({"x": 2})
+    stale = path.parent / f".{path.name}.0a1b2c{TEMPORARY}"  # what a run killed while writing the entry leaves
+    stale.parent.mkdir(parents=True)
+    stale.write_bytes(b"half an archive")
     calls.clear()
     done = {}
     with exclusive(path.with_suffix(".lock")):  # another run is computing this entry
@@ -140,4 +144,4 @@ def test_a_second_run_waits_for_the_entry_another_is_computing(tmp_path) -> None
         function.store({"x": 2}, double(2))  # the other run finishes
     waiter.join(10)
     assert calls == [2] and done["result"]["x"] == 2 and not done["computed"]  # computed once, by the other run
-    assert not path.with_suffix(".lock").exists()
+    assert not path.with_suffix(".lock").exists() and not stale.exists()

@@ -44,6 +44,8 @@ ENV = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONDONTWRITEBYTECODE": "1"}
 CELLS = 9  # three checkpoints: every normal team against every adversary team
 TINY_TRAIN = ["--env", "keep-away", "--episodes", "300", "--num-envs", "20", "--log-every", "20", "--save-every",
               "100", "--learning-starts", "500", "--batch-size", "64", "--buffer-size", "20000", "--resume"]
+TRAIN_CONFIG = TrainConfig("keep-away", episodes=300, num_envs=20, log_every=20, save_every=100,
+                           hp=replace(Hyperparameters(), learning_starts=500, batch_size=64, buffer_size=20000))
 TINY_DISRUPT = {"episodes": 100, "eval_every": 50, "num_envs": 50, "configs": 10}
 TINY_DISRUPT_HP = {"learning_starts": 1000, "batch_size": 64, "buffer_size": 5000}
 
@@ -259,10 +261,8 @@ def test_a_full_disk_is_one_line_and_keeps_the_finished_cells(teams, crossplay_r
 @pytest.fixture(scope="module")
 def train_reference(tmp_path_factory):
     """An uninterrupted `arena train` of TINY_TRAIN, from the library, with the subprocesses' one thread."""
-    config = TrainConfig("keep-away", episodes=300, num_envs=20, log_every=20, save_every=100,
-                         hp=replace(Hyperparameters(), learning_starts=500, batch_size=64, buffer_size=20000))
     with one_thread():
-        return train(config, tmp_path_factory.mktemp("train") / "out")
+        return train(TRAIN_CONFIG, tmp_path_factory.mktemp("train") / "out")
 
 
 def curve_without_times(path: Path) -> pd.DataFrame:
@@ -301,6 +301,12 @@ def test_train_survives_ctrl_c_and_sigkill(train_reference, tmp_path) -> None:
     assert {path: path.stat().st_mtime_ns for path in kept} == kept  # nothing finished before is redone
     assert_same_training(out, train_reference)
     assert_nothing_half_written(out)
+    # meta.json holds the settings that make the run again
+    recorded = json.loads((out / "meta.json").read_text())["training"]
+    hp = recorded.pop("hyperparameters")
+    for counter in ("episodes_trained", "transitions", "update_rounds"):
+        recorded.pop(counter)
+    assert TrainConfig(**recorded, hp=Hyperparameters(**{**hp, "hidden": tuple(hp["hidden"])})) == TRAIN_CONFIG
 
 
 def test_a_denied_write_is_one_line_and_the_run_resumes(train_reference, tmp_path, monkeypatch) -> None:

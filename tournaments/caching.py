@@ -28,6 +28,7 @@ import numpy as np
 
 import arena
 from arena.array_files import NUMBER_KINDS, ArrayFileError, read_npz, write_npz
+from arena.files import TEMPORARY
 from arena.locks import exclusive
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -153,6 +154,8 @@ class CachedFunction:
         another run stored it while this one waited for the entry's lock."""
         path = self.path(kwargs)
         with exclusive(path.with_suffix(".lock")):
+            for stale in path.parent.glob(f".{path.name}.*{TEMPORARY}"):  # left by a run killed while writing it
+                stale.unlink(missing_ok=True)
             if not overwrite and path.is_file():
                 try:
                     return self.load(kwargs), False
