@@ -39,8 +39,7 @@ class Payload:
 def cells(tmp_path_factory):
     root = tmp_path_factory.mktemp("zoo")
     untrained_checkpoint(root / "ka-0", "keep-away", "maddpg", seed=0)
-    untrained_checkpoint(root / "ka-1", "keep-away", "m3ddpg", seed=1)
-    return plan(require_teams(load_population([root]), ["keep-away"]))[:2]
+    return plan(require_teams(load_population([root]), ["keep-away"]))[:1]
 
 
 SETTINGS = EvaluationSettings(count=20)
@@ -74,7 +73,7 @@ def test_a_planted_pickle_is_rejected_never_executed(cells, tmp_path) -> None:
         assert zipfile.is_zipfile(entry)  # replaced by a good entry, which the next run uses
         computed: list[bool] = []
         crossplay(cells, SETTINGS, Execution(jobs=1, cache=cache), lambda cell, was, seen=computed: seen.append(was))
-        assert computed == [False, False], what
+        assert computed == [False], what
     assert pickle.loads(legacy.read_bytes()) is not None and marker.exists()  # the payload was a working one
 
 

@@ -31,8 +31,8 @@ from agents.learner import Hyperparameters
 from agents.training import STATE, TrainConfig, read_state, saved_episodes, train, untrained_checkpoint
 from arena.array_files import read_npz
 from arena.cli import app
-from arena.files import TEMPORARY
-from arena.locks import FOLDER_LOCK
+from arena.files import TEMPORARY, OutputError
+from arena.locks import FOLDER_LOCK, output_folder
 from tournaments import crossplay, disruption
 from tournaments.caching import canonical
 from tournaments.disruption import DisruptSettings
@@ -210,6 +210,15 @@ def test_two_runs_on_one_output_folder_or_one_cache(teams, crossplay_reference, 
     for name in ("a", "b"):
         assert_same_crossplay(tmp_path / name, crossplay_reference)
     assert_nothing_half_written(cache)
+
+
+def test_train_and_disrupt_refuse_a_folder_another_run_holds(teams, tmp_path) -> None:
+    with output_folder(tmp_path / "held"):
+        with pytest.raises(OutputError, match="in use by another arena run"):
+            train(TRAIN_CONFIG, tmp_path / "held")
+        with pytest.raises(OutputError, match="in use by another arena run"):
+            disruption.run("m3ddpg", [teams / "ka"], [0], DisruptSettings(), tmp_path / "held", ["keep-away"])
+    assert sorted(p.name for p in (tmp_path / "held").iterdir()) == []  # nothing written, the lock gone
 
 
 def test_a_dask_run_with_a_worker_killed_equals_local_processes(teams, crossplay_reference, tmp_path) -> None:

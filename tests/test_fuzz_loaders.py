@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 from safetensors.torch import save
@@ -58,7 +58,7 @@ json_leaves = (st.none() | st.booleans() | st.integers() | st.floats() | st.text
                | st.sampled_from([0, -1, 1, 2**31, 2**63, -(2**63), 10**30, 1e308, "F32", "", "\x00", "é\ud7ff"]))
 json_values = st.recursive(json_leaves, lambda inner: st.lists(inner, max_size=3)
                            | st.dictionaries(st.text(max_size=6), inner, max_size=3), max_leaves=8)
-ENCODINGS = ["utf-8", "utf-8-sig", "utf-16", "utf-32", "latin-1", "cp1252"]
+ENCODINGS = ["utf-8-sig", "utf-16", "utf-32", "latin-1", "cp1252"]
 
 
 def json_paths(value, prefix=()):
@@ -96,10 +96,11 @@ def mutated_json(draw, document):
 
 @st.composite
 def encoded(draw, document):
-    """A JSON document as bytes: in some text encoding, sometimes not JSON (NaN written out) or not valid text."""
+    """A JSON document as bytes: mostly UTF-8 (so the fields get checked), else in another text encoding, and
+    now and then with its bytes damaged."""
     text = json.dumps(document, ensure_ascii=draw(st.booleans()))
-    data = text.encode(draw(st.sampled_from(ENCODINGS)), errors="replace")
-    if draw(st.booleans()):
+    data = text.encode(draw(st.sampled_from(["utf-8"] * len(ENCODINGS) + ENCODINGS)), errors="replace")
+    if draw(st.sampled_from([False, False, False, True])):
         data = draw(mutated_bytes(data))
     return data
 
@@ -159,6 +160,12 @@ def mutated_weights(draw):
     return struct.pack("<Q", len(text) if length is None else length) + text + body
 
 
+def outcome(message: str, where: Path) -> str:
+    """A refusal's kind for Hypothesis' statistics (`--hypothesis-show-statistics`): which check refused."""
+    words = message.replace(str(where), "").split()
+    return " ".join(word for word in words[:4] if not any(c.isdigit() for c in word))
+
+
 def check_checkpoint(directory: Path) -> None:
     """The property: a valid checkpoint, or a one-line CheckpointError naming the file; quickly."""
     started = time.perf_counter()
@@ -167,7 +174,9 @@ def check_checkpoint(directory: Path) -> None:
     except CheckpointError as error:
         message = str(error)
         assert str(directory) in message and "\n" not in message, message
+        event(outcome(message, directory))
     else:
+        event("loads")
         for agent in checkpoint.agents:
             for weight, bias in checkpoint.layers(agent.name):
                 assert torch.isfinite(weight).all() and torch.isfinite(bias).all()
@@ -223,7 +232,8 @@ def test_mutated_meta_json(memory, scratch, data) -> None:
 @given(st.data())
 def test_mutated_weights(memory, scratch, data) -> None:
     weights = data.draw(mutated_weights())
-    meta = signed(META, weights) if data.draw(st.integers(0, 9)) else json.dumps(META).encode()
+    vouched = data.draw(st.sampled_from([True] * 9 + [False]))  # a stale hash now and then
+    meta = signed(META, weights) if vouched else json.dumps(META).encode()
     write_checkpoint_files(scratch / "weights", meta, weights)
     check_checkpoint(scratch / "weights")
 
@@ -307,7 +317,9 @@ def check_configs(load_it, path: Path) -> None:
     except ConfigSetError as error:
         message = str(error)
         assert str(path) in message and "\n" not in message, message
+        event(outcome(message, path))
     else:
+        event("loads")
         assert isinstance(configs, ConfigSet) and configs.scenario == SCENARIO
         assert np.isfinite(configs.agent_pos).all() and configs.agent_pos.shape == (len(configs), SPEC.num_agents, 2)
         assert (configs.goal >= 0).all() and (configs.goal < SPEC.num_landmarks).all()
