@@ -204,14 +204,14 @@ def check_header(weights_path: Path) -> None:
             prefix = handle.read(8)
             length = int.from_bytes(prefix, "little")
             if len(prefix) < 8 or length > min(size - 8, HEADER_LIMIT):
-                raise CheckpointError(f"{weights_path}: declares a {length}-byte header in a {size}-byte file; not "
-                                      "a safetensors file")
+                raise CheckpointError(f"{weights_path}: not a readable safetensors file (it declares a "
+                                      f"{length}-byte header in {size} bytes)")
             header = json.loads(handle.read(length).decode("utf-8"))
     except (OSError, UnicodeDecodeError, RecursionError, json.JSONDecodeError) as error:
-        raise CheckpointError(f"{weights_path}: unreadable safetensors header ({type(error).__name__}: {error})"
-                              ) from None
+        raise CheckpointError(f"{weights_path}: not a readable safetensors file (its header: "
+                              f"{type(error).__name__}: {error})") from None
     if not isinstance(header, dict):
-        raise CheckpointError(f"{weights_path}: the safetensors header is not an object")
+        raise CheckpointError(f"{weights_path}: not a readable safetensors file (its header is not an object)")
     body = size - 8 - length
     for name, info in header.items():
         if name == "__metadata__":

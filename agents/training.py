@@ -187,24 +187,31 @@ class Run(Rollout):
             self.curve = [row for row in rows if row["episodes"] <= self.episodes]
 
 
-def read_state(out: Path) -> tuple[dict[str, Any], dict[str, Tensor]]:
-    """The counters and tensors of the training state in `out`. The counters come from the tensors' own file;
-    training_state.json only for states written before they were kept there."""
+def read_counters(out: Path) -> dict[str, Any]:
+    """The counters of the training state in `out`, from the tensors' own file (training_state.json only for
+    states written before they were kept there), without loading the tensors."""
     try:
         with safe_open(out / STATE, "pt") as handle:
             metadata = handle.metadata() or {}
-        tensors = load_file(out / STATE)
-        state = json.loads(metadata[STATE_KEY] if STATE_KEY in metadata else (out / STATE_META).read_text())
-    except (OSError, ValueError, SafetensorError) as error:
+        return dict(json.loads(metadata[STATE_KEY] if STATE_KEY in metadata else (out / STATE_META).read_text()))
+    except (OSError, ValueError, TypeError, SafetensorError) as error:
         raise CheckpointError(f"{out}: no resumable training state ({error})") from None
-    return state, tensors
+
+
+def read_state(out: Path) -> tuple[dict[str, Any], dict[str, Tensor]]:
+    """The counters and tensors of the training state in `out`."""
+    counters = read_counters(out)
+    try:
+        return counters, load_file(out / STATE)
+    except (OSError, SafetensorError) as error:
+        raise CheckpointError(f"{out}: no resumable training state ({error})") from None
 
 
 def saved_episodes(out: Path) -> int | None:
     """The episodes behind the resumable state in `out` (None if there is none): where `--resume` continues."""
     try:
-        return int(read_state(out)[0]["episodes"])
-    except CheckpointError:
+        return int(read_counters(out)["episodes"])
+    except (CheckpointError, KeyError, TypeError, ValueError):
         return None
 
 
@@ -236,7 +243,7 @@ def train(config: TrainConfig, out: str | Path, resume: bool = False,
         run = Run(config)
         if resume and ((out / STATE).exists() or (out / "meta.json").exists()):
             run.restore(out)
-        elif (out / STATE).exists() or (out / STATE_META).exists() or (out / "meta.json").exists():
+        elif (out / STATE_META).exists() or (out / "meta.json").exists():
             raise CheckpointError(f"{out} already holds a run; pass --resume to continue it or choose another --out")
         started = time.perf_counter() - run.wall_time
         recent: list[Tensor] = []

@@ -38,7 +38,7 @@ EXCLUDED = (Path("arena/cli"), Path("arena/display.py"))
 DEFAULT_CACHE = Path("runs") / "cache"
 DOCUMENT = "document"  # the archive member holding the JSON document
 ARRAY = "__array__"  # in the document, {ARRAY: name} stands for the archive's array `name`
-ENTRY_LIMIT = 1 << 30  # bytes of arrays one entry may declare (a disruptor run holds well under 1 MB)
+ENTRY_LIMIT = 256 << 20  # bytes of arrays one entry may declare (a disruptor run holds well under 1 MB)
 
 
 class CacheError(ValueError):
