@@ -11,7 +11,7 @@ import csv
 import io
 import json
 import os
-import tempfile
+import secrets
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -20,20 +20,41 @@ if TYPE_CHECKING:
     import pandas as pd
 
 
+TEMPORARY = ".partial"  # the suffix of a file being written; never a finished result
+
+
 class OutputError(ValueError):
-    """An output folder that cannot be used: it is a file, or it cannot be written."""
+    """An output folder or file that cannot be used: it is a file, or it cannot be written (`reason`: why)."""
+
+    def __init__(self, message: str, reason: str = "") -> None:
+        super().__init__(message)
+        self.reason = reason or message
+
+
+def unwritable(what: str, error: OSError) -> OutputError:
+    reason = error.strerror or str(error)
+    return OutputError(f"cannot write {what}: {reason}", reason)
 
 
 def atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Write to a temporary file beside `path`, then rename: readers never see a half-written file."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
+    """Write to a temporary file beside `path`, then rename: readers never see a half-written file, and a write
+    that fails (a full disk, no permission) leaves what was there before. The failure is an OutputError naming
+    the file."""
+    tmp = path.parent / f".{path.name}.{secrets.token_hex(6)}{TEMPORARY}"
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        # created like any new file (mode 0666 less the umask), so others can read a shared cache or results
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+    except OSError as error:
+        raise unwritable(str(path), error) from None
     try:
         with os.fdopen(fd, "wb") as handle:
             handle.write(data)
         os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+    except BaseException as error:
+        tmp.unlink(missing_ok=True)
+        if isinstance(error, OSError):
+            raise unwritable(str(path), error) from None
         raise
 
 

@@ -99,12 +99,14 @@ def report(
     runs: Annotated[list[Path], typer.Argument(help="Cross-play, disruption or training run directories (or "
                                                     "folders of them).")],
     out: Annotated[Path | None, typer.Option(help="Report folder (default: the first run's report/).")] = None,
+    allow_mixed: Annotated[bool, typer.Option(help="Report runs made with different configuration sets or code "
+                                                   "versions together.")] = False,
     replays: Annotated[bool, typer.Option(help="Add replays (a strip and GIFs) of each scenario's best and worst "
                                                "cross-play cells; needs the checkpoints where the cross-play "
                                                "found them.")] = False,
 ) -> None:
     """Tables (CSV, Markdown, LaTeX), Figure-2/3 style plots (PNG, PDF) and REPORT.md from finished runs."""
-    make_report(runs, out if out is not None else runs[0] / "report", replays)
+    make_report(runs, out if out is not None else runs[0] / "report", allow_mixed, replays)
 
 
 @app.command()
