@@ -14,7 +14,9 @@ import struct
 import tempfile
 import time
 import zipfile
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -166,17 +168,25 @@ def outcome(message: str, where: Path) -> str:
     return " ".join(word for word in words[:4] if not any(c.isdigit() for c in word))
 
 
+def loaded_or_refused(load: Callable[[], Any], error: type[Exception], where: Path) -> Any:
+    """What `load()` returns, or None once its refusal is checked: the project's `error`, one line, naming
+    `where`."""
+    try:
+        value = load()
+    except error as refused:
+        message = str(refused)
+        assert str(where) in message and "\n" not in message, message
+        event(outcome(message, where))
+        return None
+    event("loads")
+    return value
+
+
 def check_checkpoint(directory: Path) -> None:
     """The property: a valid checkpoint, or a one-line CheckpointError naming the file; quickly."""
     started = time.perf_counter()
-    try:
-        checkpoint = load_checkpoint(directory)
-    except CheckpointError as error:
-        message = str(error)
-        assert str(directory) in message and "\n" not in message, message
-        event(outcome(message, directory))
-    else:
-        event("loads")
+    checkpoint = loaded_or_refused(lambda: load_checkpoint(directory), CheckpointError, directory)
+    if checkpoint is not None:
         for agent in checkpoint.agents:
             for weight, bias in checkpoint.layers(agent.name):
                 assert torch.isfinite(weight).all() and torch.isfinite(bias).all()
@@ -312,14 +322,8 @@ def mutated_config_file(draw) -> bytes:
 
 def check_configs(load_it, path: Path) -> None:
     started = time.perf_counter()
-    try:
-        configs = load_it()
-    except ConfigSetError as error:
-        message = str(error)
-        assert str(path) in message and "\n" not in message, message
-        event(outcome(message, path))
-    else:
-        event("loads")
+    configs = loaded_or_refused(load_it, ConfigSetError, path)
+    if configs is not None:
         assert isinstance(configs, ConfigSet) and configs.scenario == SCENARIO
         assert np.isfinite(configs.agent_pos).all() and configs.agent_pos.shape == (len(configs), SPEC.num_agents, 2)
         assert (configs.goal >= 0).all() and (configs.goal < SPEC.num_landmarks).all()
