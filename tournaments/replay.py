@@ -28,7 +28,6 @@ class Match:
     config: int
     normal: Member
     adversary: Member
-    settings: EvaluationSettings
     states: list[WorldState]  # world `config` (a batch of one) at the reset and after each step
     normal_return: np.ndarray  # (steps + 1,) the normal team's return so far, 0 at the reset
     adversary_return: np.ndarray
@@ -71,9 +70,8 @@ def record(normal: Member, adversary: Member, config: int, settings: EvaluationS
 
     dtype = getattr(torch, settings.dtype)
     evaluate(spec.name, normal.team("normal", dtype, settings.device),
-                      adversary.team("adversary", dtype, settings.device), replace(settings, count=config + 1),
-                      watch=watch)
+             adversary.team("adversary", dtype, settings.device), replace(settings, count=config + 1), watch=watch)
     so_far = torch.stack(returns)  # (steps + 1, N)
-    return Match(spec.name, config, normal, adversary, settings, states,
+    return Match(spec.name, config, normal, adversary, states,
                  so_far[:, normal_rows].mean(1).double().cpu().numpy(),
                  so_far[:, adversary_rows].mean(1).double().cpu().numpy())
