@@ -72,6 +72,20 @@ def write_csv(frame: pd.DataFrame, path: Path) -> None:
     write_text(path, frame.to_csv(index=False, lineterminator="\n"))
 
 
+def write_parquet(frame: pd.DataFrame, path: Path) -> None:
+    """A data frame as Parquet (pyarrow), without its index: a tenth of the CSV's size, read back in a fraction
+    of its time, with its column types."""
+    buffer = io.BytesIO()
+    frame.to_parquet(buffer, index=False, engine="pyarrow")
+    atomic_write_bytes(path, buffer.getvalue())
+
+
+def relative_path(path: str | Path, start: str | Path = ".") -> str:
+    """`path` relative to `start` (the working folder): what run files and labels record, so that committed
+    results name no machine's folders."""
+    return os.path.relpath(Path(path).absolute(), Path(start).absolute())
+
+
 def write_rows(rows: Sequence[Mapping[str, object]], path: Path) -> None:
     """Rows of equal keys as CSV, the first row's keys as the header (no pandas needed)."""
     text = io.StringIO()

@@ -1,13 +1,26 @@
-"""The paper's findings as comparisons with intervals, decided by the rule of `results/reference/PLAN.md`.
+"""The paper's findings as comparisons with intervals, and their verdicts: holds, fails, equivalent, undecided.
 
-Each comparison is a difference of two mean normal-team returns that the finding says is positive, with a 95%
-interval. Cross-play comparisons use `statistics.run_difference`: a resample draws training runs with replacement
-within each algorithm, and configurations, once for both sides of the difference, and a run's count weights both
-of the teams it produced (a zoo member's normal team and its adversary come from one run, so they are one draw).
-Disruption comparisons use `statistics.crossed_difference` over victims and disruptor seeds. A comparison *holds*
-when its interval lies above zero, *fails* when it lies below, and is *undecided* otherwise; a finding holds in a
-scenario when all its comparisons hold, fails when one fails, and is undecided otherwise. A comparison with no
-interval (nothing observed at two levels: NaN bounds) is undecided.
+Each comparison is a difference of two mean normal-team returns that the finding says is positive. Cross-play
+comparisons are over cross-run pairs (`results.runs`) with the run jackknife of `results.statistics`: a run's
+two teams are deleted together, and whatever the two sides share is deleted once for both. Disruption
+comparisons delete victims (with their disruptor seeds) within each victim algorithm, which for Figure 3 is
+Welch's t-test on per-victim means.
+
+A comparison, from its t interval (Satterthwaite's degrees of freedom):
+- *holds* when its CONFIDENCE interval lies above zero, *fails* when it lies below (each a one-sided test at
+  2.5%);
+- otherwise *equivalent* when its EQUIVALENCE_CONFIDENCE (90%) interval lies inside plus or minus the margin (two
+  one-sided tests at 5%), and *undecided* if not;
+- *no interval* when nothing measures its spread (an algorithm with one run, a cell with no cross-run pairs).
+
+A finding, in one scenario, from its k comparisons: it *holds* when every comparison holds (an intersection-union
+test, at the comparisons' own level, no correction needed); it *fails* when Holm's procedure over the k
+one-sided "fails" p-values rejects at least one at 2.5% (which is: the smallest p <= 0.025 / k); it is
+*equivalent* when every comparison is equivalent (intersection-union again); otherwise undecided.
+
+The margin (`margins`) is a fraction of the scenario's trained-versus-random gap: how much higher the trained
+normal teams score than the random team against the same trained adversaries. Without the random population
+in the cross-play there is no margin and no comparison is called equivalent.
 
 - Figure 2 (M3DDPG paper): among the four cells of M3DDPG / MADDPG normal teams x adversaries, the highest is
   M3DDPG normal vs MADDPG adversary, the lowest MADDPG normal vs M3DDPG adversary.
@@ -22,16 +35,42 @@ interval (nothing observed at two levels: NaN bounds) is undecided.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
 
-from results.runs import ScenarioRuns
-from results.statistics import Estimate, crossed_difference
-from results.tables import factor_array
+from results.power import per_run_variance, runs_needed
+from results.runs import ScenarioRuns, victim_cells
+from results.statistics import CONFIDENCE, EQUIVALENCE_CONFIDENCE, Cell, Estimate, RunDesign, run_difference
 
 MA, MINIMAX, DDPG, RANDOM = "maddpg", "m3ddpg", "ddpg", "random"
+VERDICTS = ("holds", "fails", "equivalent", "undecided", "no interval")
+ONE_SIDED = (1 - CONFIDENCE) / 2
+
+
+def check_margin(fraction: float) -> float:
+    if not np.isfinite(fraction) or fraction <= 0:
+        raise ValueError(f"the equivalence margin must be a positive fraction of the trained-versus-random gap, "
+                         f"got {fraction}")
+    return fraction
+
+
+def margins(scenarios: Mapping[str, ScenarioRuns], fraction: float) -> dict[str, float]:
+    """Per scenario: `fraction` x (mean return of the trained normal teams against the trained adversaries -
+    that of the random normal team against the same adversaries); scenarios without the random team are left
+    out."""
+    check_margin(fraction)
+    found: dict[str, float] = {}
+    for env, games in scenarios.items():
+        if RANDOM not in games.algorithms("normal"):
+            continue
+        trained, random = games.cell(None, None), games.cell(RANDOM, None)
+        if games.has_pairs(trained) and games.has_pairs(random):
+            gap = float(np.nanmean(trained.values) - np.nanmean(random.values))
+            found[str(env)] = fraction * abs(gap)
+    return found
 
 
 @dataclass(frozen=True)
@@ -40,21 +79,36 @@ class Comparison:
     env: str
     what: str  # the difference, in words: "<first> minus <second>"
     estimate: Estimate
+    margin: float = float("nan")
 
     @property
     def verdict(self) -> str:
-        if self.estimate.low > 0:
+        if not self.estimate.has_interval:
+            return "no interval"
+        low, high = self.estimate.interval(CONFIDENCE)
+        if low > 0:
             return "holds"
-        return "fails" if self.estimate.high < 0 else "undecided"
+        if high < 0:
+            return "fails"
+        if np.isfinite(self.margin):
+            low, high = self.estimate.interval(EQUIVALENCE_CONFIDENCE)
+            if -self.margin < low and high < self.margin:
+                return "equivalent"
+        return "undecided"
 
 
-def figure2(episodes: pd.DataFrame) -> list[Comparison]:
+def _difference(games: ScenarioRuns, first: Cell, second: Cell, design: RunDesign | None = None) -> Estimate:
+    if not games.has_pairs(first) or not games.has_pairs(second):
+        return Estimate(float("nan"), float("nan"), float("nan"))
+    return run_difference(first, second, design or games.design)
+
+
+def figure2(scenarios: Mapping[str, ScenarioRuns], margin: Mapping[str, float] | None = None) -> list[Comparison]:
     comparisons = []
-    for env, frame in episodes.groupby("env"):
-        if not {MA, MINIMAX} <= set(frame.normal_algo) or not {MA, MINIMAX} <= set(frame.adversary_algo):
+    for env, games in scenarios.items():
+        if not {MA, MINIMAX} <= games.algorithms("normal") or not {MA, MINIMAX} <= games.algorithms("adversary"):
             continue
-        games = ScenarioRuns(frame)
-        pairs = [  # (finding, the cell claimed higher, the cell claimed lower)
+        cases = [  # (finding, the cell claimed higher, the cell claimed lower)
             ("Figure 2: Minimax vs MA is the highest", (MINIMAX, MA), (MA, MA)),
             ("Figure 2: Minimax vs MA is the highest", (MINIMAX, MA), (MINIMAX, MINIMAX)),
             ("Figure 2: Minimax vs MA is the highest", (MINIMAX, MA), (MA, MINIMAX)),
@@ -62,55 +116,64 @@ def figure2(episodes: pd.DataFrame) -> list[Comparison]:
             ("Figure 2: MA vs Minimax is the lowest", (MINIMAX, MINIMAX), (MA, MINIMAX)),
             ("Figure 2: MA vs Minimax is the lowest", (MINIMAX, MA), (MA, MINIMAX)),
         ]
-        for finding, first, second in pairs:
-            estimate = games.difference(games.cell(*first), games.cell(*second))
+        for finding, first, second in cases:
+            estimate = _difference(games, games.cell(*first), games.cell(*second))
             comparisons.append(Comparison(finding, str(env), f"{first[0]} vs {first[1]} minus {second[0]} vs "
-                                                             f"{second[1]}", estimate))
+                                                             f"{second[1]}", estimate,
+                                          (margin or {}).get(str(env), float("nan"))))
     return comparisons
 
 
-def maddpg_over_ddpg(episodes: pd.DataFrame) -> list[Comparison]:
+def maddpg_over_ddpg(scenarios: Mapping[str, ScenarioRuns], margin: Mapping[str, float] | None = None
+                     ) -> list[Comparison]:
     comparisons = []
     finding = "MADDPG beats DDPG head to head"
-    for env, frame in episodes.groupby("env"):
-        games = ScenarioRuns(frame)
-        if {MA, DDPG} <= set(frame.normal_algo):
-            estimate = games.difference(games.cell(MA, None), games.cell(DDPG, None))
+    for env, games in scenarios.items():
+        found = (margin or {}).get(str(env), float("nan"))
+        if {MA, DDPG} <= games.algorithms("normal"):
+            estimate = _difference(games, games.cell(MA, None), games.cell(DDPG, None))
             comparisons.append(Comparison(finding, str(env), "MADDPG normal minus DDPG normal, same adversaries",
-                                          estimate))
-        if {MA, DDPG} <= set(frame.adversary_algo):
-            estimate = games.difference(games.cell(None, DDPG), games.cell(None, MA))
+                                          estimate, found))
+        if {MA, DDPG} <= games.algorithms("adversary"):
+            estimate = _difference(games, games.cell(None, DDPG), games.cell(None, MA))
             comparisons.append(Comparison(finding, str(env), "normal return against DDPG minus against MADDPG "
-                                                             "adversaries, same normal teams", estimate))
+                                                             "adversaries, same normal teams", estimate, found))
     return comparisons
 
 
-def beats_random(episodes: pd.DataFrame) -> list[Comparison]:
+def beats_random(scenarios: Mapping[str, ScenarioRuns], margin: Mapping[str, float] | None = None
+                 ) -> list[Comparison]:
+    """Per trained checkpoint and role: the checkpoint is fixed (the comparison is about it), its partners are
+    the random factor."""
     comparisons = []
     finding = "Sanity: every team beats random actions"
-    for env, frame in episodes.groupby("env"):
-        if RANDOM not in set(frame.normal_algo) or RANDOM not in set(frame.adversary_algo):
+    for env, games in scenarios.items():
+        if RANDOM not in games.algorithms("normal") or RANDOM not in games.algorithms("adversary"):
             continue
-        games = ScenarioRuns(frame)
-        for checkpoint in sorted(set(frame[frame.normal_algo != RANDOM].normal_checkpoint)):
-            estimate = games.difference(games.cell(checkpoint, None, column="checkpoint"), games.cell(RANDOM, None))
+        found = (margin or {}).get(str(env), float("nan"))
+        random_normal, random_adversary = games.teams("normal", RANDOM), games.teams("adversary", RANDOM)
+        for checkpoint in sorted({str(c) for r, c in enumerate(games.normal["checkpoint"])
+                                  if c and r not in games.design.fixed}):
+            named = games.teams("normal", checkpoint, "checkpoint")
+            partners = np.setdiff1d(games.teams("adversary", None), named)  # its own adversary is not a partner
+            estimate = _difference(games, games.cell_of(named, partners), games.cell_of(random_normal, partners),
+                                   games.design.fixing(named))
             comparisons.append(Comparison(finding, str(env), f"{checkpoint} normal minus random normal, same "
-                                                             "adversaries", estimate))
-        for checkpoint in sorted(set(frame[frame.adversary_algo != RANDOM].adversary_checkpoint)):
-            estimate = games.difference(games.cell(None, RANDOM),
-                                        games.cell(None, checkpoint, column="checkpoint"))
+                                                             "adversaries", estimate, found))
+        for checkpoint in sorted({str(c) for r, c in enumerate(games.adversary["checkpoint"])
+                                  if c and r not in games.design.fixed}):
+            named = games.teams("adversary", checkpoint, "checkpoint")
+            partners = np.setdiff1d(games.teams("normal", None), named)
+            estimate = _difference(games, games.cell_of(partners, random_adversary),
+                                   games.cell_of(partners, named), games.design.fixing(named))
             comparisons.append(Comparison(finding, str(env), f"normal return against a random adversary minus "
-                                                             f"against {checkpoint}, same normal teams", estimate))
+                                                             f"against {checkpoint}, same normal teams", estimate,
+                                          found))
     return comparisons
 
 
-def _per_run(frame: pd.DataFrame, value: str) -> dict[str, np.ndarray]:
-    """Per victim algorithm: (victim checkpoints, disruptor seeds) of `value`."""
-    return {algo: factor_array(runs, ["victim_sha256", "disruptor_seed"], value)
-            for algo, runs in frame.groupby("victim_algo")}
-
-
-def figure3(final: pd.DataFrame, curves: pd.DataFrame) -> list[Comparison]:
+def figure3(final: pd.DataFrame, curves: pd.DataFrame, margin: Mapping[str, float] | None = None
+            ) -> list[Comparison]:
     comparisons = []
     averaged = curves.groupby(["env", "victim_sha256", "victim_algo", "disruptor_seed"], as_index=False)[
         "normal_reward"].mean()
@@ -118,26 +181,56 @@ def figure3(final: pd.DataFrame, curves: pd.DataFrame) -> list[Comparison]:
     for env in sorted(set(final.env)):
         for what, runs, value in (("at the end", final[final.env == env], "final_normal_reward"),
                                   ("averaged over the curve", averaged[averaged.env == env], "normal_reward")):
-            per_run = _per_run(runs, value)
-            if {MA, MINIMAX} <= set(per_run):
-                estimate = crossed_difference(per_run[MINIMAX], per_run[MA], own_axes=2)
-                comparisons.append(Comparison(finding, env, f"Minimax minus MA victims, {what}", estimate))
+            cells, design = victim_cells(runs, value)
+            if {MA, MINIMAX} <= set(cells):
+                estimate = run_difference(cells[MINIMAX], cells[MA], design)
+                comparisons.append(Comparison(finding, env, f"Minimax minus MA victims, {what}", estimate,
+                                              (margin or {}).get(env, float("nan"))))
     return comparisons
 
 
 def comparison_table(comparisons: list[Comparison]) -> pd.DataFrame:
-    return pd.DataFrame([{"finding": c.finding, "env": c.env, "comparison": c.what, "difference": c.estimate.value,
-                          "difference_low": c.estimate.low, "difference_high": c.estimate.high,
-                          "verdict": c.verdict} for c in comparisons])
+    """Every comparison with its interval, test and power analysis (`results.power`)."""
+    rows = []
+    for c in comparisons:
+        e = c.estimate
+        low, high = e.interval(CONFIDENCE)
+        rows.append({"finding": c.finding, "env": c.env, "comparison": c.what, "difference": e.value,
+                     "difference_low": low, "difference_high": high, "se": e.se, "df": e.df,
+                     "p_holds": e.p_above(), "p_fails": e.p_below(), "margin": c.margin, "verdict": c.verdict,
+                     "runs": min((n for n, _ in e.parts), default=0), "var_between_runs": per_run_variance(e),
+                     "var_configs": e.var_configs,
+                     "runs_for_difference": runs_needed(e, c.margin, "difference"),
+                     "runs_for_equivalence": runs_needed(e, c.margin, "equivalence")})
+    return pd.DataFrame(rows, columns=["finding", "env", "comparison", "difference", "difference_low",
+                                       "difference_high", "se", "df", "p_holds", "p_fails", "margin", "verdict",
+                                       "runs", "var_between_runs", "var_configs", "runs_for_difference",
+                                       "runs_for_equivalence"])
+
+
+def finding_verdict(verdicts: list[str], p_fails: list[float]) -> str:
+    """One finding in one scenario from its comparisons (module docstring)."""
+    if all(v == "no interval" for v in verdicts):
+        return "no interval"
+    valid = [p for p in p_fails if np.isfinite(p)]
+    if valid and min(valid) <= ONE_SIDED / len(verdicts):
+        return "fails"
+    if all(v == "holds" for v in verdicts):
+        return "holds"
+    if all(v == "equivalent" for v in verdicts):
+        return "equivalent"
+    return "undecided"
 
 
 def verdicts(comparisons: list[Comparison]) -> pd.DataFrame:
-    """Per finding and scenario: holds if all its comparisons hold, fails if one fails, else undecided."""
+    """Per finding and scenario, the finding's verdict and how many of its comparisons hold, fail, ... ."""
     table = comparison_table(comparisons)
     if table.empty:
-        return pd.DataFrame(columns=["finding", "env", "verdict"])
-
-    def decide(group: pd.Series) -> str:
-        return "fails" if (group == "fails").any() else "holds" if (group == "holds").all() else "undecided"
-
-    return table.groupby(["finding", "env"], sort=False)["verdict"].agg(decide).reset_index()
+        return pd.DataFrame(columns=["finding", "env", "verdict", "comparisons"])
+    rows = []
+    for (finding, env), group in table.groupby(["finding", "env"], sort=False):
+        counts = group["verdict"].value_counts()
+        rows.append({"finding": finding, "env": env,
+                     "verdict": finding_verdict(list(group["verdict"]), list(group["p_fails"])),
+                     "comparisons": ", ".join(f"{counts[v]} {v}" for v in VERDICTS if v in counts)})
+    return pd.DataFrame(rows)

@@ -1,4 +1,5 @@
-"""Reading run directories for a report: cross-play runs (`episodes.csv`), disruption runs (`curves.csv`,
+"""Reading run directories for a report: cross-play runs (`episodes.parquet`, or the `episodes.csv` of
+runs made before Parquet), disruption runs (`curves.csv`,
 `final.csv`) and training runs (`curve.csv` beside a checkpoint), validated so a damaged file is named, not
 half-read. Several runs of one kind are combined; a result that appears twice (the same checkpoints' weights on
 the same configuration) is counted once."""
@@ -12,7 +13,11 @@ from typing import Any
 
 import pandas as pd
 
-EPISODES = "episodes.csv"
+from arena.files import relative_path, write_csv
+from tournaments.population import label_path
+
+EPISODES = "episodes.parquet"
+EPISODES_CSV = "episodes.csv"  # cross-play runs made before Parquet, and the export users ask for
 CURVES = "curves.csv"
 FINAL = "final.csv"
 TRAINING_CURVE = "curve.csv"
@@ -20,9 +25,11 @@ RUN = "run.json"
 # settings that must agree between combined cross-play runs, or their numbers mean different things
 COMPARABLE = ("deterministic", "noise_seed", "profile")
 
+EPISODE_COLUMNS = ["env", "normal_checkpoint", "normal_algo", "adversary_checkpoint", "adversary_algo", "config",
+               "normal_reward", "adversary_reward", "normal_sha256", "adversary_sha256"]
 REQUIRED = {
-    EPISODES: ["env", "normal_checkpoint", "normal_algo", "adversary_checkpoint", "adversary_algo", "config",
-               "normal_reward", "adversary_reward", "normal_sha256", "adversary_sha256"],
+    EPISODES: EPISODE_COLUMNS,
+    EPISODES_CSV: EPISODE_COLUMNS,
     CURVES: ["env", "victim_checkpoint", "victim_algo", "disruptor_seed", "victim_sha256", "episode",
              "normal_reward"],
     FINAL: ["env", "victim_checkpoint", "victim_algo", "disruptor_seed", "victim_sha256", "episodes",
@@ -47,10 +54,12 @@ class Results:
 
 
 def read_csv(path: Path) -> pd.DataFrame:
+    """A result table (CSV, or Parquet for the episodes), its required columns checked."""
     try:
-        frame = pd.read_csv(path)
+        frame = pd.read_parquet(path) if path.suffix == ".parquet" else pd.read_csv(path)
     except (OSError, ValueError, pd.errors.ParserError) as error:
-        raise ReportError(f"{path}: not a readable CSV file ({error})") from None
+        kind = "Parquet" if path.suffix == ".parquet" else "CSV"
+        raise ReportError(f"{path}: not a readable {kind} file ({error})") from None
     missing = [column for column in REQUIRED[path.name] if column not in frame.columns]
     if missing:
         raise ReportError(f"{path}: missing columns {', '.join(missing)}")
@@ -73,8 +82,13 @@ def read_json(path: Path) -> dict[str, Any]:
     return data
 
 
+def episodes_file(directory: Path) -> Path:
+    """A cross-play run's episodes: Parquet, or the CSV of a run made before."""
+    return directory / EPISODES if (directory / EPISODES).is_file() else directory / EPISODES_CSV
+
+
 def run_kind(directory: Path) -> str | None:
-    if (directory / EPISODES).is_file():
+    if episodes_file(directory).is_file():
         return "crossplay"
     if (directory / CURVES).is_file() or (directory / FINAL).is_file():
         return "disrupt"
@@ -148,13 +162,14 @@ def load_results(paths: list[Path], allow_mixed: bool = False) -> Results:
             provenance = read_json(directory / RUN)
             results.runs.append({"path": str(directory), "kind": kind, "run": provenance})
             if kind == "crossplay":
-                episodes.append(read_csv(directory / EPISODES))
+                episodes.append(read_csv(episodes_file(directory)))
                 # training curves of the population's checkpoints, where they were trained in place
                 for member in provenance.get("population", []):
-                    checkpoint = Path(str(member.get("checkpoint", "")))
+                    label = str(member.get("checkpoint", ""))
+                    checkpoint = Path(label_path(label))
                     if (checkpoint / TRAINING_CURVE).is_file() and str(checkpoint) not in trained:
                         trained.add(str(checkpoint))
-                        training.append(_training_rows(checkpoint, str(checkpoint)))
+                        training.append(_training_rows(checkpoint, label))
             elif kind == "disrupt":
                 if (directory / CURVES).is_file():
                     curves.append(read_csv(directory / CURVES))
@@ -162,7 +177,7 @@ def load_results(paths: list[Path], allow_mixed: bool = False) -> Results:
                     finals.append(read_csv(directory / FINAL))
             elif str(directory) not in trained:
                 trained.add(str(directory))
-                training.append(_training_rows(directory, str(directory)))
+                training.append(_training_rows(directory, Path(relative_path(directory)).as_posix()))
     results.mixed = mixed_runs(results.runs)
     if results.mixed and not allow_mixed:
         raise ReportError(f"{results.mixed[0]}; report them separately, or pass --allow-mixed to report them "
@@ -184,3 +199,11 @@ def load_results(paths: list[Path], allow_mixed: bool = False) -> Results:
     if training:
         results.training = pd.concat(training, ignore_index=True)
     return results
+
+
+def export_episodes(run: Path, out: Path) -> Path:
+    """A cross-play run's episodes as CSV at `out`; ReportError if `run` is not a cross-play run."""
+    if run_kind(run) != "crossplay":
+        raise ReportError(f"{run} is not a cross-play run (no {EPISODES} in it)")
+    write_csv(read_csv(episodes_file(run)), out)
+    return out

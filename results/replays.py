@@ -22,7 +22,7 @@ from arena.envs.frames import FrameDrawer, camera_range
 from arena.files import atomic_write_bytes
 from results.labels import BASELINES, algorithm_label, scenario_label
 from tournaments.evaluation import EvaluationSettings
-from tournaments.population import Member
+from tournaments.population import Member, label_path
 from tournaments.replay import Match, record, team
 
 FPS = 10  # mpe2's render_fps
@@ -185,4 +185,4 @@ def best_and_worst(episodes: pd.DataFrame, settings: EvaluationSettings, out: Pa
 
 def _path(label: str) -> str:
     """A population label back to what `team` takes: a checkpoint path, or `random` for "random/<scenario>"."""
-    return RANDOM if label.split("/")[0] == RANDOM else label
+    return label_path(label)

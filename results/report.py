@@ -9,40 +9,82 @@ from __future__ import annotations
 
 import platform
 import time
-from dataclasses import dataclass, field, fields
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, field, fields
 from importlib import metadata
 from pathlib import Path
 
 import pandas as pd
 
-from arena.files import check_directory, write_text
+from arena.files import check_directory, relative_path, write_json, write_text
 from arena.locks import output_folder
+from arena.settings import setting
 from results import claims, figures, tables
+from results.claims import check_margin
 from results.labels import algorithm_label, scenario_label, scenario_order
 from results.loading import ReportError, Results, load_results, read_json
 from results.replays import best_and_worst
-from results.statistics import CONFIDENCE, RESAMPLES, SEED
+from results.runs import PAIRS, ScenarioRuns, by_scenario
+from results.statistics import CONFIDENCE, CONFIG_BLOCKS, EQUIVALENCE_CONFIDENCE
 from tournaments.evaluation import EvaluationSettings
+from tournaments.population import label_path
+from tournaments.provenance import provenance
 
 PACKAGES = ("arena", "torch", "numpy", "pandas", "scipy", "matplotlib", "joblib", "mpe2", "pettingzoo")
 
-RULES = f"""\
+@dataclass(frozen=True)
+class ReportSettings:
+    """How the report turns results into verdicts; every field is an `arena report` flag, and the values used
+    are written to the report's `run.json` and REPORT.md."""
+
+    margin: float = setting(0.1, "Equivalence margin, as a fraction of each scenario's trained-versus-random gap "
+                                 "(the trained normal teams' mean return minus the random team's, against the "
+                                 "same trained adversaries). A comparison is 'equivalent' when its 90% interval "
+                                 "lies inside plus or minus the margin.")
+    pairs: str = setting("cross-run", f"Which (normal run, adversary run) pairs a cross-play cell holds: "
+                                      f"{', '.join(PAIRS)}. 'cross-run' leaves out a run's normal team against "
+                                      "its own adversary; 'all' is the first record's estimand.")
+
+    def __post_init__(self) -> None:
+        check_margin(self.margin)
+        if self.pairs not in PAIRS:
+            raise ValueError(f"unknown --pairs {self.pairs!r}; choose from {', '.join(PAIRS)}")
+
+
+def rules(settings: ReportSettings, margins: dict[str, float]) -> str:
+    shown = ", ".join(f"{scenario_label(env)} {value:.3f}" for env, value in sorted(margins.items())) or \
+        "none (no random team in the cross-play, so no comparison is called equivalent)"
+    pairs = {"cross-run": "pairs of a normal team and an adversary from different training runs (a run's normal "
+                          "team against its own adversary is left out; the self-play table shows those)",
+             "co-trained": "co-trained pairs only (a run's normal team against its own adversary)",
+             "all": "every pair, a run's normal team against its own adversary included"}[settings.pairs]
+    return f"""\
 - **Rewards.** A team's reward is the mean over its members of their per-step rewards; an episode return sums 25
   steps. In predator-prey the normal team is the three predators and the adversary is the prey.
-- **Confidence intervals.** {CONFIDENCE:.0%} percentile intervals from {RESAMPLES} bootstrap resamples (seed {SEED},
-  `scipy.stats.bootstrap`). For cross-play numbers each resample draws, with replacement, the training runs
-  (checkpoints) within each algorithm and the configurations, and recomputes the mean over the combinations
-  drawn; a checkpoint's normal team and its adversary come from one training run, so they are drawn together,
-  and a difference between two cells draws whatever they share once for both. For disruption, victim seeds and
-  disruptor seeds are resampled. Seeds and configurations are both random draws, so both count; a factor with
-  one level (one seed) is not resampled, and the tables give the counts.
+- **Cells.** A cross-play cell is the mean over {pairs}, and over the configurations.
+- **Confidence intervals.** {CONFIDENCE:.0%} t intervals. The independent units are the training runs: the
+  variance comes from a jackknife that deletes each run in turn within its algorithm (its normal team and its
+  adversary together, wherever the statistic uses them), plus a jackknife over {CONFIG_BLOCKS} blocks of
+  configurations, with Satterthwaite's degrees of freedom. For a difference of per-run means this is Welch's
+  t-test; for disruption, victims are deleted with their disruptor seeds. An estimate that rests on an
+  algorithm with one run has no interval. The calibration (false decisions and coverage at 3, 5 and 10 runs
+  per algorithm, under crossed random-effects nulls) is tested in `tests/test_calibration.py`.
+- **Verdicts.** A comparison holds when its {CONFIDENCE:.0%} interval lies above zero and fails when it lies below;
+  otherwise it is equivalent when its {EQUIVALENCE_CONFIDENCE:.0%} interval (two one-sided tests at 5%) lies inside
+  plus or minus the margin, and undecided if not. A finding holds in a scenario when every one of its
+  comparisons holds (intersection-union), fails when Holm's procedure over its comparisons' one-sided p-values
+  rejects one at 2.5% (the smallest p at most 0.025 / k for k comparisons), is equivalent when every
+  comparison is, and is undecided otherwise.
+- **Margins.** {settings.margin:g} x the scenario's trained-versus-random gap: {shown}.
+- **Power.** Per comparison, the between-run variance (the runs' part of the variance at one run per algorithm),
+  the configurations' part, and the runs per algorithm that give 80% power to decide a difference of one margin
+  (holds), or to show equivalence when there is no difference, with the variance parts as estimated.
 - **Normalised scores (Figure 2).** Per scenario, each (normal algorithm, adversary algorithm) cell's mean normal
   reward x becomes (x - min) / (max - min), min and max over that scenario's cells, so every scenario spans
-  exactly 0..1 and higher is better for the normal team. Its interval comes from the same bootstrap (checkpoints
-  resampled within each algorithm, and configurations) with every cell, the min and the max recomputed in each
-  resample, so it lies in [0, 1] and is wide where the cells cannot be told apart.
-- **Head-to-head.** The probability of improvement (as in rliable): P(X > Y), over pairs of an X normal seed and a
-  Y normal seed, against the same adversary checkpoint on the same configuration, ties counting one half.
+  exactly 0..1 and higher is better for the normal team. Every jackknife deletion recomputes every cell, the min
+  and the max; intervals are clipped to [0, 1]. The lowest and highest cells are 0 and 1 by construction.
+- **Head-to-head.** The probability of improvement (as in rliable): P(X > Y), over pairs of an X normal run and a
+  Y normal run, against the same adversary on the same configuration, ties counting one half.
 - **Actions.** Gumbel-softmax samples as in the original evaluation, from a noise stream fixed per configuration
   (every cell sees the same noise), unless the run says `deterministic`.
 """
@@ -51,6 +93,8 @@ RULES = f"""\
 @dataclass
 class Report:
     out: Path
+    settings: ReportSettings = field(default_factory=lambda: ReportSettings())
+    margins: dict[str, float] = field(default_factory=dict)  # per scenario, in normal-team return
     sections: list[str] = field(default_factory=list)
     files: list[Path] = field(default_factory=list)
 
@@ -66,20 +110,33 @@ class Report:
         self.sections.append(f"### {title}\n\n![{title}]({png.name})\n\n{caption} ([PDF]({pdf.name}))\n")
 
 
-def crossplay_section(report: Report, episodes: pd.DataFrame) -> None:
+def crossplay_section(report: Report, episodes: pd.DataFrame, scenarios: Mapping[str, ScenarioRuns]) -> None:
     report.sections.append("## Cross-play (Figure 2)\n")
-    matrix = tables.crossplay_matrix(episodes)
-    counts = ["normal_seeds", "adversary_seeds", "configs", "episodes"]
+    pairs = report.settings.pairs
+    matrix = tables.crossplay_matrix(scenarios)
+    counts = ["normal_seeds", "adversary_seeds", "pairs", "configs", "episodes"]
     report.table("crossplay_matrix", "Mean normal-team return per algorithm pair",
-                 tables.display(matrix, {"normal_reward": "Normal return [95% CI]"}, counts), matrix)
-    scores = tables.normalised_scores(episodes)
-    report.table("normalised_scores", "Normalised scores (0-1 per scenario)",
-                 tables.display(scores, {"score": "Score [95% CI]"}, []), scores,
-                 "Min-max over each scenario's algorithm-level cells; see the rules below.")
-    report.figure(figures.figure2(scores, report.out / "figure2"), "Figure 2: cross-play",
-                  "Normalised score of the normal team, per scenario and (normal vs adversary) algorithms, with "
-                  f"{CONFIDENCE:.0%} CIs.")
-    duel = tables.head_to_head(episodes)
+                 tables.display(matrix, {"normal_reward": "Normal return [95% CI]"}, counts), matrix,
+                 f"Over {pairs} pairs of a normal and an adversary run; see the rules below.")
+    played = tables.self_play(scenarios)
+    if len(played):
+        report.table("self_play", "Self-play: co-trained pairs against cross-run pairs",
+                     tables.display(played, {"co_trained": "Co-trained [95% CI]", "cross_run": "Cross-run [95% CI]",
+                                             "difference": "Difference [95% CI]"}, ["runs"]), played,
+                     "Per algorithm, a run's normal team against its own adversary (trained together) beside "
+                     "its normal teams against the adversaries of its other runs.")
+    scores = tables.normalised_scores(scenarios)
+    if scores.empty:
+        report.sections.append(f"No normalised scores or Figure 2: no cell has {pairs} pairs of trained teams "
+                               "(every team here met only its own training partner).\n")
+    else:
+        report.table("normalised_scores", "Normalised scores (0-1 per scenario)",
+                     tables.display(scores, {"score": "Score [95% CI]"}, []), scores,
+                     "Min-max over each scenario's algorithm-level cells; see the rules below.")
+        report.figure(figures.figure2(scores, report.out / "figure2"), "Figure 2: cross-play",
+                      "Normalised score of the normal team, per scenario and (normal vs adversary) algorithms, "
+                      f"with {CONFIDENCE:.0%} CIs.")
+    duel = tables.head_to_head(scenarios)
     if len(duel):
         report.table("head_to_head", "Head-to-head: probability that X's normal team beats Y's",
                      tables.display(duel, {"probability": "P(X > Y) [95% CI]"},
@@ -107,32 +164,45 @@ def disruption_section(report: Report, curves: pd.DataFrame | None, final: pd.Da
         bands = tables.curve_bands(curves)
         report.figure(figures.figure3(bands, report.out / "figure3"), "Figure 3: against disruptive adversaries",
                       "The frozen normal team's return against disruptor training episodes; bands are "
-                      f"{CONFIDENCE:.0%} CIs over victim and disruptor seeds.")
+                      f"{CONFIDENCE:.0%} CIs from deleting victims (with their disruptor seeds).")
 
 
-def claims_section(report: Report, results: Results) -> None:
-    """The paper's findings, comparison by comparison, decided by their intervals (`results.claims`)."""
+def claims_section(report: Report, results: Results, scenarios: Mapping[str, ScenarioRuns]) -> None:
+    """The paper's findings, comparison by comparison, with their verdicts and power (`results.claims`)."""
     comparisons = []
-    if results.episodes is not None:
-        comparisons += (claims.figure2(results.episodes) + claims.maddpg_over_ddpg(results.episodes)
-                        + claims.beats_random(results.episodes))
+    margins = report.margins
+    if scenarios:
+        comparisons += (claims.figure2(scenarios, margins) + claims.maddpg_over_ddpg(scenarios, margins)
+                        + claims.beats_random(scenarios, margins))
     if results.final is not None and results.curves is not None:
-        comparisons += claims.figure3(results.final, results.curves)
+        comparisons += claims.figure3(results.final, results.curves, margins)
     if not comparisons:
         return
     report.sections.append("## The paper's findings, claim by claim\n")
     decided = claims.verdicts(comparisons)
     shown = decided.assign(env=decided["env"].map(scenario_label)).rename(
-        columns={"finding": "Finding", "env": "Scenario", "verdict": "Verdict"})
+        columns={"finding": "Finding", "env": "Scenario", "verdict": "Verdict", "comparisons": "Comparisons"})
     report.table("claims", "Verdicts", shown, decided,
-                 "A finding holds in a scenario when the 95% interval of every one of its comparisons lies above "
-                 "zero, fails when one lies below, and is undecided otherwise.")
+                 "Holds: every comparison holds. Fails: Holm's procedure over the comparisons rejects one. "
+                 "Equivalent: every comparison is. See the rules below.")
     table = claims.comparison_table(comparisons)
     shown = tables.display(table, {"difference": "Difference [95% CI]"}, []).assign(
-        Finding=table["finding"], Comparison=table["comparison"], Verdict=table["verdict"])
+        Finding=table["finding"], Comparison=table["comparison"], Margin=table["margin"].round(3),
+        Verdict=table["verdict"])
     report.table("claim_comparisons", "Comparisons behind the verdicts", shown, table,
-                 "Differences of mean normal-team return; training runs (within each algorithm) and "
-                 "configurations resampled once for both sides of a difference.")
+                 "Differences of mean normal-team return; the runs (within each algorithm) and the "
+                 "configurations that both sides share are deleted once for both.")
+    power = table.drop_duplicates(["env", "comparison"])
+    shown = tables.display(power, {}, []).assign(
+        Comparison=power["comparison"], SE=power["se"].round(3), Runs=power["runs"],
+        **{"Between-run var.": power["var_between_runs"].round(3), "Config. var.": power["var_configs"].round(5),
+           "Runs for a margin's difference": power["runs_for_difference"],
+           "Runs for equivalence": power["runs_for_equivalence"]})
+    report.table("power", "Power: runs per algorithm each comparison needs", shown, power,
+                 "80% power: to decide 'holds' when the true difference is one margin, or 'equivalent' when it "
+                 "is zero, from the variance parts as estimated (between-run: at one run per algorithm; "
+                 "configurations: at the current set). inf: more than 10,000 runs, or the configurations' part "
+                 "alone is too large.")
 
 
 def replays_section(report: Report, results: Results) -> None:
@@ -186,7 +256,7 @@ def provenance_section(results: Results) -> str:
         lines.append("\n| checkpoint | sha256 | normal | adversary | seed | episodes trained |\n"
                      "|---|---|---|---|---|---|")
         for label, digest, normal, adversary in sorted(members | victims, key=str):
-            meta = checkpoint_meta(Path(label))
+            meta = checkpoint_meta(Path(label_path(label)))
             lines.append(f"| `{label}` | `{digest[:16]}` | {algorithm_label(normal) if normal else ''} | "
                          f"{algorithm_label(adversary) if adversary else ''} | {meta.get('seed', '')} | "
                          f"{meta.get('episodes', '')} |")
@@ -204,31 +274,40 @@ def provenance_section(results: Results) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_report(paths: list[Path], out: Path, allow_mixed: bool = False, replays: bool = False) -> list[Path]:
-    """Read the runs at `paths` and write every table, figure and REPORT.md that they support into `out`, with
-    `replays` strips and GIFs of each scenario's best and worst cross-play cells (which need the checkpoints
-    where the cross-play found them); ReportError or OutputError, before anything is written, for a run folder
-    that is not one, runs made by other code versions or on other configuration sets (unless `allow_mixed`), or
-    an unusable `out`."""
+def write_report(paths: list[Path], out: Path, allow_mixed: bool = False, replays: bool = False,
+                 settings: ReportSettings | None = None) -> list[Path]:
+    """Read the runs at `paths` and write every table, figure, REPORT.md and the report's run.json (its
+    settings, margins and provenance) that they support into `out`, with `replays` strips and GIFs of each
+    scenario's best and worst cross-play cells (which need the checkpoints where the cross-play found them);
+    ReportError or OutputError, before anything is written, for a run folder that is not one, runs made by
+    other code versions or on other configuration sets (unless `allow_mixed`), or an unusable `out`."""
     for path in paths:
         if not Path(path).is_dir():
             raise ReportError(f"{path} does not exist" if not Path(path).exists() else
                               f"{path} is a file, not a run directory")
     results = load_results(paths, allow_mixed)
     check_directory(out)
+    settings = settings or ReportSettings()
     with output_folder(out):
-        return _write(results, out, replays)
+        scenarios = by_scenario(results.episodes, settings.pairs) if results.episodes is not None else {}
+        report = Report(out, settings, claims.margins(scenarios, settings.margin))
+        files = _write(results, report, scenarios, replays)
+        envs = sorted({str(e) for frame in (results.episodes, results.final) if frame is not None
+                       for e in frame["env"].unique()})
+        write_json(provenance(envs, settings=asdict(settings), margins=report.margins,
+                              inputs=[relative_path(Path(p)) for p in paths]), out / "run.json")
+    return [*files, out / "run.json"]
 
 
-def _write(results: Results, out: Path, replays: bool) -> list[Path]:
-    report = Report(out)
+def _write(results: Results, report: Report, scenarios: Mapping[str, ScenarioRuns], replays: bool) -> list[Path]:
+    out, settings = report.out, report.settings
     if results.episodes is not None:
-        crossplay_section(report, results.episodes)
+        crossplay_section(report, results.episodes, scenarios)
     if results.curves is not None or results.final is not None:
         disruption_section(report, results.curves, results.final)
     if replays and results.episodes is not None:
         replays_section(report, results)
-    claims_section(report, results)
+    claims_section(report, results, scenarios)
     if results.training is not None:
         report.sections.append("## Training\n")
         report.figure(figures.training_curves(results.training, out / "training_curves"), "Training curves",
@@ -237,6 +316,7 @@ def _write(results: Results, out: Path, replays: bool) -> list[Path]:
              "worlds, after M3DDPG, Li et al. 2019): cross-play of trained teams in both roles over fixed start "
              "configurations, and frozen normal teams against adversaries trained to disrupt them. Higher normal "
              "returns are better for the normal team. 'Minimax' is M3DDPG, 'MA' is MADDPG.\n")
-    text = "\n".join([intro, *report.sections, "## How the numbers are made\n", RULES, provenance_section(results)])
+    text = "\n".join([intro, *report.sections, "## How the numbers are made\n", rules(settings, report.margins),
+                      provenance_section(results)])
     write_text(out / "REPORT.md", text)
     return [*report.files, out / "REPORT.md"]

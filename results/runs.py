@@ -1,8 +1,15 @@
-"""The training runs behind one scenario's cross-play: which run gave each team, and the bootstrap design.
+"""The training runs behind one scenario's cross-play: which run gave each team, its results as one array, and
+the jackknife design.
 
 A checkpoint (one weights file, one sha256) is one training run, which gave both a normal team and an adversary
-team; its stratum is the algorithm (or algorithms) its teams were trained with. Cells of the cross-play are built
-over a common list of configurations, so that any two of them can be compared under one `RunDesign` resample.
+team; its stratum is the algorithm (or algorithms) its teams were trained with, and the baselines (`random`)
+are fixed strata. The scenario's episodes become one array (normal run, adversary run, configuration), built
+once, and every cell is a selection of it, so any two cells can be compared under one design.
+
+Pairs. A run's normal team against its own adversary (a co-trained pair) played that opponent for the whole of
+training; a pair from different runs did not. Cells hold cross-run pairs only (`PAIRS` "cross-run", the
+default); "co-trained" selects the co-trained pairs alone, and "all" brings both back, the estimand of the
+record's first report.
 """
 
 from __future__ import annotations
@@ -13,45 +20,104 @@ import pandas as pd
 from results.labels import BASELINES
 from results.statistics import Cell, Estimate, RunDesign, run_difference, run_mean
 
-AXES = ["normal_sha256", "adversary_sha256", "config"]
+PAIRS = ("cross-run", "co-trained", "all")
 
 
 class ScenarioRuns:
-    def __init__(self, games: pd.DataFrame) -> None:
-        """`games`: one scenario's tidy cross-play episodes."""
-        self.games = games
-        algos: dict[str, set[str]] = {}
-        for side in ("normal", "adversary"):
-            for sha, algo in zip(games[f"{side}_sha256"], games[f"{side}_algo"], strict=True):
-                algos.setdefault(sha, set()).add(algo)
-        self.runs = {sha: i for i, sha in enumerate(sorted(algos))}
-        strata = {name: k for k, name in enumerate(sorted({"+".join(sorted(a)) for a in algos.values()}))}
-        self.configs = sorted(games.config.unique())
-        self.design = RunDesign(np.array([strata["+".join(sorted(algos[sha]))] for sha in self.runs]),
-                                len(self.configs))
-
-    def cell(self, normal: str | None = None, adversary: str | None = None, column: str = "algo") -> Cell:
-        """Normal returns of `normal` vs `adversary` teams: an algorithm, or a checkpoint when `column` is
-        "checkpoint"; None takes every trained team (all but the baselines)."""
-        games = self.games
-        keep = pd.Series(True, index=games.index)
-        for side, wanted in (("normal", normal), ("adversary", adversary)):
-            keep &= games[f"{side}_{column}"] == wanted if wanted is not None else \
-                ~games[f"{side}_algo"].isin(BASELINES)
-        return self.cell_of(games[keep])
-
-    def cell_of(self, rows: pd.DataFrame) -> Cell:
-        """Any subset of the scenario's episodes as a cell, over all of the scenario's configurations."""
-        levels = [sorted(rows.normal_sha256.unique()), sorted(rows.adversary_sha256.unique()), self.configs]
-        series = rows.set_index(AXES)["normal_reward"]
-        if series.index.has_duplicates:
+    def __init__(self, games: pd.DataFrame, pairs: str = "cross-run") -> None:
+        """`games`: one scenario's tidy cross-play episodes; `pairs`: which (normal run, adversary run) pairs a
+        cell holds unless a call says otherwise (module docstring)."""
+        if pairs not in PAIRS:
+            raise ValueError(f"unknown pairs {pairs!r}; choose from {', '.join(PAIRS)}")
+        self.pairs = pairs
+        codes, shas = pd.factorize(pd.concat([games["normal_sha256"], games["adversary_sha256"]],
+                                             ignore_index=True), sort=True)
+        self.runs = {str(sha): i for i, sha in enumerate(shas)}
+        normal_code, adversary_code = codes[:len(games)], codes[len(games):]
+        config_code, configs = pd.factorize(games["config"], sort=True)
+        self.configs = np.asarray(configs)
+        self.normal: dict[str, np.ndarray] = {}  # per label column: each run's normal team's label ('' if none)
+        self.adversary: dict[str, np.ndarray] = {}
+        for side, code, labels in (("normal", normal_code, self.normal),
+                                   ("adversary", adversary_code, self.adversary)):
+            first = pd.Series(np.arange(len(code))).groupby(code).first()  # one row per run in this role
+            for column in ("algo", "checkpoint"):
+                label = np.full(len(shas), "", dtype=object)
+                if f"{side}_{column}" in games:
+                    label[first.index] = games[f"{side}_{column}"].to_numpy()[first.to_numpy()].astype(str)
+                labels[column] = label
+        algos = [sorted({a for a in (self.normal["algo"][r], self.adversary["algo"][r]) if a})
+                 for r in range(len(shas))]
+        names = sorted({"+".join(a) for a in algos})
+        fixed = frozenset(r for r, a in enumerate(algos) if set(a) <= set(BASELINES))
+        self.baselines = np.array(sorted(fixed), dtype=np.int64)  # untrained: never a co-trained pair
+        self.design = RunDesign(np.array([names.index("+".join(a)) for a in algos]), len(self.configs), fixed)
+        self.values = np.full((len(shas), len(shas), len(self.configs)), np.nan)
+        flat = (normal_code.astype(np.int64) * len(shas) + adversary_code) * len(self.configs) + config_code
+        if len(np.unique(flat)) != len(flat):
             raise ValueError("duplicate results for the same normal team, adversary and configuration")
-        values = series.reindex(pd.MultiIndex.from_product(levels, names=AXES)).to_numpy(dtype=np.float64)
-        return Cell(values.reshape([len(level) for level in levels]),
-                    np.array([self.runs[sha] for sha in levels[0]]), np.array([self.runs[sha] for sha in levels[1]]))
+        self.values.reshape(-1)[flat] = games["normal_reward"].to_numpy(dtype=np.float64)
+
+    def algorithms(self, side: str) -> set[str]:
+        """The algorithms that play `side` here."""
+        return {str(a) for a in (self.normal if side == "normal" else self.adversary)["algo"] if a}
+
+    def teams(self, side: str, wanted: str | None, column: str = "algo") -> np.ndarray:
+        """The runs whose `side` team is `wanted` (an algorithm, or a checkpoint when `column` is
+        "checkpoint"); None takes every trained team (all but the baselines)."""
+        labels = (self.normal if side == "normal" else self.adversary)
+        if wanted is None:
+            algo = labels["algo"]
+            return np.flatnonzero((algo != "") & ~np.isin(algo, list(BASELINES)))
+        return np.flatnonzero(labels[column] == wanted)
+
+    def cell(self, normal: str | None = None, adversary: str | None = None, column: str = "algo",
+             pairs: str | None = None) -> Cell:
+        """Normal returns of `normal` vs `adversary` teams (see `teams`), over the pairs `pairs` (default: this
+        object's)."""
+        return self.cell_of(self.teams("normal", normal, column), self.teams("adversary", adversary, column), pairs)
+
+    def cell_of(self, normal_runs: np.ndarray, adversary_runs: np.ndarray, pairs: str | None = None) -> Cell:
+        """The results of these normal runs' teams against these adversary runs' teams."""
+        values = self.values[np.ix_(normal_runs, adversary_runs)]
+        same = (normal_runs[:, None] == adversary_runs[None, :]) & ~np.isin(normal_runs, self.baselines)[:, None]
+        pairs = pairs or self.pairs
+        if pairs == "cross-run":
+            values = np.where(same[:, :, None], np.nan, values)
+        elif pairs == "co-trained":
+            values = np.where(same[:, :, None], values, np.nan)
+        return Cell(values, (normal_runs, adversary_runs))
 
     def difference(self, x: Cell, y: Cell) -> Estimate:
         return run_difference(x, y, self.design)
 
     def mean(self, cell: Cell) -> Estimate:
         return run_mean(cell, self.design)
+
+    def has_pairs(self, cell: Cell) -> bool:
+        return bool((~np.isnan(cell.values)).any())
+
+
+def by_scenario(episodes: pd.DataFrame, pairs: str = "cross-run") -> dict[str, ScenarioRuns]:
+    """Every scenario's runs, built once for all the tables and claims of a report."""
+    return {str(env): ScenarioRuns(frame, pairs) for env, frame in episodes.groupby("env", sort=True)}
+
+
+def victim_cells(runs: pd.DataFrame, value: str) -> tuple[dict[str, Cell], RunDesign]:
+    """Disruption results as cells: per victim algorithm, (victims, disruptor seeds) of `value` (NaN where a
+    run is missing), and the design that deletes victims within their algorithm, the seeds nested in them."""
+    victims = sorted(runs["victim_sha256"].unique())
+    seeds = sorted(runs["disruptor_seed"].unique())
+    algo_of = runs.drop_duplicates("victim_sha256").set_index("victim_sha256")["victim_algo"]
+    algos = sorted(set(algo_of))
+    series = runs.set_index(["victim_sha256", "disruptor_seed"])[value]
+    if series.index.has_duplicates:
+        raise ValueError("duplicate results for the same victim and disruptor seed")
+    full = series.reindex(pd.MultiIndex.from_product([victims, seeds])).to_numpy(dtype=np.float64)
+    full = full.reshape(len(victims), len(seeds))
+    cells = {}
+    for algo in algos:
+        own = np.flatnonzero(algo_of.reindex(victims).to_numpy() == algo)
+        cells[str(algo)] = Cell(full[own], (own,))
+    strata = np.array([algos.index(algo_of[v]) for v in victims])
+    return cells, RunDesign(strata, len(seeds), crossed=False)

@@ -7,6 +7,7 @@ import numpy as np
 import pandas as pd
 
 from results.claims import beats_random, comparison_table, figure2, figure3, maddpg_over_ddpg, verdicts
+from results.runs import by_scenario
 
 ALGOS = ("maddpg", "m3ddpg", "ddpg")
 
@@ -42,11 +43,11 @@ def decided(comparisons) -> dict[str, str]:
 
 def test_figure2_holds_fails_or_is_undecided_as_built() -> None:
     strong = episodes({"maddpg": 0.0, "m3ddpg": 1.0}, {"maddpg": 0.0, "m3ddpg": 1.0})
-    assert set(decided(figure2(strong)).values()) == {"holds"}
+    assert set(decided(figure2(by_scenario(strong))).values()) == {"holds"}
     reversed_ = episodes({"maddpg": 1.0, "m3ddpg": 0.0}, {"maddpg": 1.0, "m3ddpg": 0.0})
-    assert set(decided(figure2(reversed_)).values()) == {"fails"}
+    assert set(decided(figure2(by_scenario(reversed_))).values()) == {"fails"}
     equal = episodes({"maddpg": 0.0, "m3ddpg": 0.0}, {"maddpg": 0.0, "m3ddpg": 0.0}, seed=1)
-    assert set(decided(figure2(equal)).values()) == {"undecided"}
+    assert set(decided(figure2(by_scenario(equal))).values()) == {"undecided"}
 
 
 def test_figure2_pairs_what_the_cells_share() -> None:
@@ -61,7 +62,8 @@ def test_figure2_pairs_what_the_cells_share() -> None:
     }
     for comparison, effects in cases.items():
         data = episodes(gap, gap, seeds=4, configs=400, noise=0.5, **effects)
-        row = comparison_table(figure2(data)).drop_duplicates("comparison").set_index("comparison").loc[comparison]
+        table = comparison_table(figure2(by_scenario(data)))
+        row = table.drop_duplicates("comparison").set_index("comparison").loc[comparison]
         assert row.verdict == "holds" and row.difference_high - row.difference_low < 0.3, comparison
         assert abs(row.difference - 0.3 * (2 if comparison.endswith("maddpg vs m3ddpg") else 1)) < 0.1
 
@@ -76,17 +78,18 @@ def test_a_runs_normal_team_and_adversary_are_one_draw() -> None:
     widths = {}
     for tie in (1.0, -1.0):
         data = episodes(gap, gap, seeds=6, configs=100, noise=0.2, seed_effect=2.0, config_effect=0.1, tie=tie)
-        row = comparison_table(figure2(data)).drop_duplicates("comparison").set_index("comparison").loc[comparison]
+        table = comparison_table(figure2(by_scenario(data)))
+        row = table.drop_duplicates("comparison").set_index("comparison").loc[comparison]
         widths[tie] = row.difference_high - row.difference_low
     assert widths[1.0] > 5 * widths[-1.0]
 
 
 def test_maddpg_over_ddpg_in_both_roles() -> None:
     data = episodes({"maddpg": 1.0, "ddpg": 0.0, "m3ddpg": 1.0}, {"maddpg": 1.0, "ddpg": 0.0, "m3ddpg": 1.0})
-    table = comparison_table(maddpg_over_ddpg(data))
+    table = comparison_table(maddpg_over_ddpg(by_scenario(data)))
     assert list(table.verdict) == ["holds", "holds"] and np.allclose(table.difference, 1.0, atol=0.4)
     weak = episodes({"maddpg": 0.0, "ddpg": 1.0}, {"maddpg": 1.0, "ddpg": 0.0})
-    assert list(comparison_table(maddpg_over_ddpg(weak)).verdict) == ["fails", "holds"]
+    assert list(comparison_table(maddpg_over_ddpg(by_scenario(weak))).verdict) == ["fails", "holds"]
 
 
 def test_figure3_at_the_end_and_over_the_curve() -> None:
@@ -112,7 +115,7 @@ def test_every_team_beats_random_actions_or_is_named() -> None:
     data = data[~((data.normal_algo == "random") & (data.normal_sha256 != "random0"))
                 & ~((data.adversary_algo == "random") & (data.adversary_sha256 != "random0"))]
     data = data.assign(normal_checkpoint=data.normal_sha256, adversary_checkpoint=data.adversary_sha256)
-    table = comparison_table(beats_random(data))
+    table = comparison_table(beats_random(by_scenario(data)))
     assert len(table) == 2 * 6 and set(table.verdict) == {"holds"}  # six trained checkpoints, two roles
     weak = data.copy()
     as_random = weak.normal_checkpoint == "maddpg0"  # plays like the random team, up to noise
@@ -121,7 +124,7 @@ def test_every_team_beats_random_actions_or_is_named() -> None:
     noise = np.random.default_rng(5).normal(size=int(as_random.sum()))
     weak.loc[as_random, "normal_reward"] = random_rows.normal_reward.reindex(keys).to_numpy() + noise
     weak.loc[weak.normal_checkpoint == "maddpg1", "normal_reward"] -= 2.0  # worse than random
-    verdict = comparison_table(beats_random(weak)).set_index("comparison").verdict
+    verdict = comparison_table(beats_random(by_scenario(weak))).set_index("comparison").verdict
     assert verdict["maddpg0 normal minus random normal, same adversaries"] == "undecided"
     assert verdict["maddpg1 normal minus random normal, same adversaries"] == "fails"
-    assert decided(beats_random(weak)) == {"Sanity: every team beats random actions": "fails"}
+    assert decided(beats_random(by_scenario(weak))) == {"Sanity: every team beats random actions": "fails"}

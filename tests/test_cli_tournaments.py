@@ -46,7 +46,7 @@ def test_crossplay_writes_tables_and_a_rerun_comes_from_the_cache(zoo, tmp_path)
     done = arena(*args)
     assert done.returncode == 0, done.stderr
     assert "8 cells (0 from the cache)" in done.stdout and "keep-away" in done.stdout
-    episodes = pd.read_csv(out / "episodes.csv")
+    episodes = pd.read_parquet(out / "episodes.parquet")
     matrix = pd.read_csv(out / "matrix.csv")
     assert len(episodes) == 8 * 60 and len(matrix) == 8
     assert set(episodes.normal_algo) == set(episodes.adversary_algo) == {"maddpg", "m3ddpg"}
@@ -57,7 +57,7 @@ def test_crossplay_writes_tables_and_a_rerun_comes_from_the_cache(zoo, tmp_path)
     again = arena(*args, "--no-report")
     assert again.returncode == 0, again.stderr
     assert "8 cells (8 from the cache)" in again.stdout
-    pd.testing.assert_frame_equal(pd.read_csv(out / "episodes.csv"), episodes)
+    pd.testing.assert_frame_equal(pd.read_parquet(out / "episodes.parquet"), episodes)
 
 
 def test_disrupt_trains_against_frozen_teams_and_writes_curves(zoo, tmp_path) -> None:
@@ -81,7 +81,7 @@ def test_disrupt_trains_against_frozen_teams_and_writes_curves(zoo, tmp_path) ->
     crossed = arena("crossplay", "--envs", "keep-away", "--population", str(disruptors[0]), "--configs", "10",
                     "--out", str(tmp_path / "x"), "--cache", str(tmp_path / "cache"))
     assert crossed.returncode == 0, crossed.stderr
-    assert set(pd.read_csv(tmp_path / "x" / "episodes.csv").adversary_algo) == {"ddpg"}
+    assert set(pd.read_parquet(tmp_path / "x" / "episodes.parquet").adversary_algo) == {"ddpg"}
 
 
 @pytest.mark.parametrize("case", ["unknown-env", "missing-checkpoint", "corrupt-meta", "corrupt-weights",
@@ -90,7 +90,7 @@ def test_disrupt_trains_against_frozen_teams_and_writes_curves(zoo, tmp_path) ->
 def test_bad_input_is_one_line_and_leaves_results_alone(case, zoo, tmp_path) -> None:
     out = tmp_path / "out"
     out.mkdir()
-    (out / "episodes.csv").write_text("earlier results\n")
+    (out / "episodes.parquet").write_text("earlier results\n")
     common = ["--out", str(out), "--cache", str(tmp_path / "cache")]
     broken = tmp_path / "broken"
     if case in ("corrupt-meta", "corrupt-weights", "wrong-shape"):
@@ -124,14 +124,14 @@ def test_bad_input_is_one_line_and_leaves_results_alone(case, zoo, tmp_path) -> 
                              *common), ["normal team is ddpg", "keep-away"]
     elif case == "out-is-file":
         done, expect = arena("crossplay", "--envs", "keep-away", "--population", str(zoo), "--out",
-                             str(out / "episodes.csv")), ["is a file"]
+                             str(out / "episodes.parquet")), ["is a file"]
     elif case == "bad-configs":
         done, expect = arena("crossplay", "--configs", "0", "--population", str(zoo), *common), ["between 1 and 2500"]
     else:
         done, expect = arena("crossplay", "--backend", "dask", "--population", str(zoo), *common), ["--scheduler"]
     assert_one_line_error(done, *expect)
-    assert (out / "episodes.csv").read_text() == "earlier results\n"
-    assert sorted(p.name for p in out.iterdir()) == ["episodes.csv"]
+    assert (out / "episodes.parquet").read_text() == "earlier results\n"
+    assert sorted(p.name for p in out.iterdir()) == ["episodes.parquet"]
 
 
 def test_report_combines_runs_and_draws_training_curves(zoo, tmp_path) -> None:

@@ -156,7 +156,7 @@ def crossplay_reference(teams, tmp_path_factory):
 
 
 def assert_same_crossplay(out: Path, reference: Path) -> None:
-    for name in ("episodes.csv", "matrix.csv"):
+    for name in ("episodes.parquet", "matrix.csv"):
         assert (out / name).read_bytes() == (reference / "out" / name).read_bytes(), name
 
 
@@ -172,7 +172,7 @@ def test_crossplay_survives_ctrl_c_and_sigkill(teams, crossplay_reference, tmp_p
     assert second.returncode == -signal.SIGKILL
     assert_nothing_half_written(out, cache)
     killed = len(entries(cache))
-    assert 2 <= after_ctrl_c < killed < CELLS and not (out / "episodes.csv").exists()
+    assert 2 <= after_ctrl_c < killed < CELLS and not (out / "episodes.parquet").exists()
     assert f"{CELLS} cells ({killed} from the cache)" in once_more(*crossplay_args(teams, out, cache, "--jobs", "1"))
     assert_same_crossplay(out, crossplay_reference)
     # run.json holds what it takes to make the result again
@@ -182,7 +182,7 @@ def test_crossplay_survives_ctrl_c_and_sigkill(teams, crossplay_reference, tmp_p
     remade = crossplay.run(list(run["configuration_sets"]), [m["checkpoint"] for m in run["population"]],
                           EvaluationSettings(**{k: v for k, v in run["settings"].items() if k != "block"}),
                           tmp_path / "remade", Execution(jobs=1, cache=crossplay_reference / "cache"))
-    assert (tmp_path / "remade" / "episodes.csv").read_bytes() == (out / "episodes.csv").read_bytes()
+    assert (tmp_path / "remade" / "episodes.parquet").read_bytes() == (out / "episodes.parquet").read_bytes()
     assert {m["sha256"] for m in run["population"]} == set(remade.matrix.normal_checkpoint.map(
         lambda label: load_checkpoint(label).sha256))
 
@@ -251,14 +251,14 @@ def test_a_full_disk_is_one_line_and_keeps_the_finished_cells(teams, crossplay_r
         target.parent.mkdir(parents=True, exist_ok=True)
         target.write_bytes(entry.read_bytes())
     out.mkdir()
-    (out / "episodes.csv").write_text("a,b\n1,2\n")  # an earlier result, which the failed run must not damage
+    (out / "episodes.parquet").write_text("a,b\n1,2\n")  # an earlier result, which the failed run must not damage
 
-    def small_disk() -> None:  # files may grow to 32 kB: the cells' entries fit, the episodes table does not
-        resource.setrlimit(resource.RLIMIT_FSIZE, (32_000, 32_000))
+    def small_disk() -> None:  # files may grow to 6 kB: each cell's entry (about 1.3 kB) fits, the episodes do not
+        resource.setrlimit(resource.RLIMIT_FSIZE, (6_000, 6_000))
 
     full = arena(*crossplay_args(teams, out, cache, "--jobs", "1"), preexec_fn=small_disk)
-    one_line_error(full, "cannot write", "episodes.csv", "File too large")
-    assert (out / "episodes.csv").read_text() == "a,b\n1,2\n" and len(entries(cache)) == CELLS
+    one_line_error(full, "cannot write", "episodes.parquet", "File too large")
+    assert (out / "episodes.parquet").read_text() == "a,b\n1,2\n" and len(entries(cache)) == CELLS
     assert_nothing_half_written(out, cache)
     assert f"{CELLS} cells ({CELLS} from the cache)" in once_more(*crossplay_args(teams, out, cache, "--jobs", "1"))
     assert_same_crossplay(out, crossplay_reference)

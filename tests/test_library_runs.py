@@ -48,7 +48,7 @@ def test_crossplay_from_python_equals_the_command(zoo, tmp_path) -> None:
                             Execution(jobs=1, cache=tmp_path / "cache-py"), progress=seen.append)
     assert outcome.cells == 4 and outcome.cached == 0 and len(outcome.table) == 4
     assert [p.finished for p in seen] == [0, 1, 2, 3, 4] and seen[-1].last is not None
-    for name in ("episodes.csv", "matrix.csv"):
+    for name in ("episodes.parquet", "matrix.csv"):
         assert (tmp_path / "py" / name).read_bytes() == (tmp_path / "cli" / name).read_bytes()
     same_provenance(tmp_path / "py", tmp_path / "cli")
 

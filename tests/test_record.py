@@ -5,6 +5,8 @@ and algorithm, by their manifest hashes, with disruptor seeds 0, 1, 2, the plan'
 from __future__ import annotations
 
 import json
+import re
+import subprocess
 from pathlib import Path
 
 import pandas as pd
@@ -40,3 +42,29 @@ def test_a_disruption_part_froze_the_zoo_members(part: Path) -> None:
     points = curves.groupby(["victim_sha256", "disruptor_seed"]).episode.apply(list)
     assert len(points) == 9 and all(p == list(range(0, 20_001, 1000)) for p in points)
     assert ((final.initial_normal_reward - final.final_normal_reward - final.gap).abs() < 1e-9).all()
+
+
+ROOT = Path(__file__).resolve().parent.parent
+# an absolute path as a machine writes it: /work/..., /home/..., /tmp/..., C:\... (in CSV, JSON, Markdown, LaTeX)
+ABSOLUTE = re.compile(r"(?<![\w.~/-])(/(?:work|home|root|tmp|Users|mnt|opt|var|srv)/|[A-Za-z]:\\)")
+
+
+def test_no_committed_result_names_a_machine_path() -> None:
+    """Labels and run.json paths are relative (zoo members as zoo/<env>/<algo>/seed-N), so the record and the
+    zoo read the same on any machine."""
+    tracked = subprocess.run(["git", "-C", str(ROOT), "ls-files", "results", "agents/zoo"], capture_output=True,
+                             text=True, check=True).stdout.split()
+    # PLAN.md is only ever appended to: its old text, a command run with --cache /tmp/..., stays as written
+    texts = [ROOT / name for name in tracked if Path(name).suffix in (".csv", ".json", ".md", ".tex", ".sh")
+             and Path(name).name != "PLAN.md"]
+    assert texts, "no committed result files found"
+    named = {str(path.relative_to(ROOT)): ABSOLUTE.search(path.read_text()).group(0)
+             for path in texts if ABSOLUTE.search(path.read_text())}
+    assert not named, f"absolute paths in committed files: {named}"
+
+
+def test_the_path_pattern_catches_machine_paths() -> None:
+    for path in ('"/work/main/agents/zoo/x"', "at /home/user/runs", "C:\\Users\\me", ",/tmp/cache,"):
+        assert ABSOLUTE.search(path), path
+    for text in ("zoo/keep-away/maddpg/seed-0", "results/reference/disruption", "1/2", "10.1/work"):
+        assert not ABSOLUTE.search(text), text

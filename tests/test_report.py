@@ -52,7 +52,7 @@ def test_a_full_report(tmp_path) -> None:
     assert all(path.is_file() and path.stat().st_size > 0 for path in files)
     report = (tmp_path / "report" / "REPORT.md").read_text()
     for needed in ("![Figure 2: cross-play](figure2.png)", "figure3.png", "Minimax", "Keep-away",
-                   "(x - min) / (max - min)", "2000 bootstrap resamples", "arena crossplay", "Disruptor seeds: 0, 1"):
+                   "(x - min) / (max - min)", "jackknife", "arena crossplay", "Disruptor seeds: 0, 1"):
         assert needed in report
     scores = pd.read_csv(tmp_path / "report" / "normalised_scores.csv")
     assert set(scores.groupby("env").score.min()) == {0.0} and set(scores.groupby("env").score.max()) == {1.0}

@@ -10,6 +10,7 @@ import pandas as pd
 import pytest
 
 from results import tables
+from results.runs import by_scenario
 
 
 def synthetic_episodes(effects: dict[tuple[str, str, str], float], seeds: int = 3, configs: int = 40,
@@ -33,20 +34,22 @@ PAPER = {("keep-away", "m3ddpg", "maddpg"): -5.0, ("keep-away", "m3ddpg", "m3ddp
 
 
 def test_crossplay_matrix_means_counts_and_order() -> None:
-    matrix = tables.crossplay_matrix(synthetic_episodes(PAPER, noise=1.0))
+    matrix = tables.crossplay_matrix(by_scenario(synthetic_episodes(PAPER, noise=1.0)))
     assert list(matrix.env) == ["keep-away"] * 4 + ["predator-prey"] * 4  # the paper's order
     assert list(matrix.normal_algo[:4]) == ["m3ddpg", "m3ddpg", "maddpg", "maddpg"]
     assert list(matrix.adversary_algo[:4]) == ["m3ddpg", "maddpg", "m3ddpg", "maddpg"]
     for row in matrix.itertuples():
         assert row.normal_reward == pytest.approx(PAPER[(row.env, row.normal_algo, row.adversary_algo)], abs=0.3)
         assert row.normal_reward_low < row.normal_reward < row.normal_reward_high
-        assert (row.normal_seeds, row.adversary_seeds, row.configs, row.episodes) == (3, 3, 40, 360)
+        pairs = 6 if row.normal_algo == row.adversary_algo else 9  # a run's two teams never meet (cross-run)
+        assert (row.normal_seeds, row.adversary_seeds, row.pairs, row.configs, row.episodes) == (3, 3, pairs, 40,
+                                                                                               40 * pairs)
 
 
 def test_normalised_scores_span_zero_to_one_per_scenario() -> None:
     baseline = {(env, a, b): -20.0 for env in ("keep-away", "predator-prey") for a, b in
                 (("random", "maddpg"), ("maddpg", "random"), ("random", "random"))}
-    scores = tables.normalised_scores(synthetic_episodes({**PAPER, **baseline}))  # random teams are left out
+    scores = tables.normalised_scores(by_scenario(synthetic_episodes({**PAPER, **baseline})))  # random: left out
     assert "random" not in set(scores.normal_algo) | set(scores.adversary_algo)
     by_cell = {(r.env, r.normal_algo, r.adversary_algo): r.score for r in scores.itertuples()}
     assert by_cell[("keep-away", "m3ddpg", "maddpg")] == pytest.approx(1.0)
@@ -59,23 +62,24 @@ def test_normalised_scores_span_zero_to_one_per_scenario() -> None:
     np.testing.assert_allclose(scores.score_low, scores.score, atol=1e-12)
     np.testing.assert_allclose(scores.score_high, scores.score, atol=1e-12)
     # noise that swamps the differences: the intervals widen but stay within [0, 1]
-    noisy = tables.normalised_scores(synthetic_episodes(PAPER, noise=500.0))
+    noisy = tables.normalised_scores(by_scenario(synthetic_episodes(PAPER, noise=500.0)))
     assert (noisy.score_low >= 0).all() and (noisy.score_high <= 1).all()
-    assert ((noisy.score_high - noisy.score_low) > 0.5).all()
+    inner = (noisy.score > 0) & (noisy.score < 1)  # the lowest and highest cells are 0 and 1 by construction
+    assert inner.sum() == 4 and ((noisy.score_high - noisy.score_low)[inner] > 0.5).all()
     # small noise: the extreme cells are still clearly the extremes
-    clear = tables.normalised_scores(synthetic_episodes(PAPER, noise=0.5))
+    clear = tables.normalised_scores(by_scenario(synthetic_episodes(PAPER, noise=0.5)))
     best = clear[(clear.env == "predator-prey") & (clear.normal_algo == "m3ddpg") & (clear.adversary_algo == "maddpg")]
     assert best.score_low.item() > 0.95
 
 
 def test_head_to_head_probability_of_improvement() -> None:
-    duel = tables.head_to_head(synthetic_episodes(PAPER, noise=0.1))
+    duel = tables.head_to_head(by_scenario(synthetic_episodes(PAPER, noise=0.1)))
     assert list(duel.algo_x) == ["m3ddpg", "m3ddpg"] and list(duel.algo_y) == ["maddpg", "maddpg"]
     # M3DDPG's normal team is better against both adversaries in both scenarios, by far more than the noise
     np.testing.assert_allclose(duel.probability, 1.0)
     assert set(duel.adversaries) == {6} and set(duel.x_seeds) == {3}
-    tied = tables.head_to_head(synthetic_episodes({("keep-away", "m3ddpg", "maddpg"): 1.0,
-                                                   ("keep-away", "maddpg", "maddpg"): 1.0}))
+    tied = tables.head_to_head(by_scenario(synthetic_episodes({("keep-away", "m3ddpg", "maddpg"): 1.0,
+                                                   ("keep-away", "maddpg", "maddpg"): 1.0})))
     assert tied.probability.item() == 0.5
 
 
@@ -101,7 +105,7 @@ def test_disruption_robustness_and_curve_bands() -> None:
 
 
 def test_written_tables(tmp_path) -> None:
-    matrix = tables.crossplay_matrix(synthetic_episodes(PAPER, noise=1.0))
+    matrix = tables.crossplay_matrix(by_scenario(synthetic_episodes(PAPER, noise=1.0)))
     shown = tables.display(matrix, {"normal_reward": "Normal return [95% CI]"}, ["normal_seeds", "episodes"])
     assert list(shown.columns) == ["Scenario", "Normal", "Adversary", "Normal return [95% CI]", "normal seeds",
                                    "episodes"]
@@ -127,6 +131,6 @@ def test_a_runs_two_teams_are_resampled_as_one_draw() -> None:
              "normal_sha256": f"run{i}", "adversary_sha256": f"run{j}",
              "normal_reward": effect[i] - effect[j] + 0.01 * rng.normal()}
             for i in range(6) for j in range(6) for c in range(30)]
-    row = tables.crossplay_matrix(pd.DataFrame(rows)).iloc[0]
+    row = tables.crossplay_matrix(by_scenario(pd.DataFrame(rows))).iloc[0]
     assert row.normal_reward == pytest.approx(0.0, abs=0.01)
     assert row.normal_reward_high - row.normal_reward_low < 0.02

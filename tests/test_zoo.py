@@ -169,7 +169,7 @@ def test_named_populations_zoo_and_random(tmp_path) -> None:
     uniformly random actions per scenario: zero weights, so zero logits, under the algorithm name `random`."""
     members = teams(["zoo", "random"], ["keep-away"])["keep-away"]
     listed = [e for e in read_manifest(ZOO_DIR) if e.purpose == "zoo" and e.env == "keep-away"]
-    assert [m.label for m in members[:-1]] == [str(ZOO_DIR / e.path) for e in listed]
+    assert [m.label for m in members[:-1]] == [f"zoo/{e.path}" for e in listed]
     assert [m.label for m in teams([], ["keep-away"])["keep-away"]] == [m.label for m in members[:-1]]
     baseline = members[-1]
     assert (baseline.label, baseline.algorithm("normal"), baseline.algorithm("adversary")) == (
@@ -192,7 +192,7 @@ def test_the_shipped_zoo_plays_a_few_configurations(tmp_path) -> None:
                             tmp_path / "xp", Execution(jobs=1, cache=tmp_path / "cache"))
     per_scenario = pd.Series([e.env for e in chosen]).value_counts()
     assert outcome.cells == sum(count**2 for count in per_scenario)  # every normal team x every adversary
-    episodes = pd.read_csv(tmp_path / "xp" / "episodes.csv")
+    episodes = pd.read_parquet(tmp_path / "xp" / "episodes.parquet")
     assert len(episodes) == 4 * outcome.cells and episodes.normal_reward.notna().all()
 
 

@@ -3,7 +3,7 @@
 A cell is one (normal checkpoint, adversary checkpoint) pair of one scenario, evaluated on the first
 `settings.count` fixed configurations (`tournaments.evaluation`). Cells are independent cached jobs
 (`tournaments.caching`, `tournaments.scheduling`). `run` is the whole tournament, as `arena crossplay` runs it:
-`episodes.csv` is tidy, one row per cell and configuration, `matrix.csv` holds the per-cell means and
+`episodes.parquet` is tidy, one row per cell and configuration, `matrix.csv` holds the per-cell means and
 `run.json` the provenance.
 """
 
@@ -23,7 +23,7 @@ import torch
 from agents.checkpoint import Checkpoint
 from agents.policy import team_policy
 from arena.configs import load
-from arena.files import check_directory, write_csv, write_json
+from arena.files import check_directory, relative_path, write_csv, write_json, write_parquet
 from arena.locks import output_folder
 from tournaments import population
 from tournaments.caching import cached, code_version
@@ -149,7 +149,7 @@ class Outcome:
 def run(scenarios: Sequence[str], paths: Sequence[str | Path], settings: EvaluationSettings, out: str | Path,
         execution: Execution | None = None, progress: Callable[[CellsDone], None] | None = None) -> Outcome:
     """`arena crossplay`: every normal team of the population under `paths` (default: the shipped zoo) against
-    every adversary team, per scenario; episodes.csv, matrix.csv and run.json in `out`.
+    every adversary team, per scenario; episodes.parquet, matrix.csv and run.json in `out`.
 
     Bad input (an `out` that is a file, a bad population) raises before any work; an interrupted run keeps its
     finished cells in the cache, and the same call continues from them."""
@@ -176,11 +176,11 @@ def run(scenarios: Sequence[str], paths: Sequence[str | Path], settings: Evaluat
         episodes = crossplay(cells, settings, execution, on_cell)
         cached = done.cached
         matrix = matrix_table(episodes)
-        write_csv(episodes, out / "episodes.csv")
+        write_parquet(episodes, out / "episodes.parquet")
         write_csv(matrix, out / "matrix.csv")
         write_json(provenance(list(teams), settings=settings.as_dict(), cells=len(cells),
                               computed=len(cells) - cached, cached=cached,
-                              wall_time_s=round(time.perf_counter() - started, 3), cache=str(execution.cache),
+                              wall_time_s=round(time.perf_counter() - started, 3), cache=relative_path(execution.cache),
                               population=[{"checkpoint": m.label, "scenario": m.scenario, "sha256": m.sha256,
                                            "normal_algo": m.algorithm("normal"),
                                            "adversary_algo": m.algorithm("adversary")}

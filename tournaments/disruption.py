@@ -37,7 +37,7 @@ from agents.rollout import Rollout
 from arena.configs import SET_SIZE, load
 from arena.devices import device_setting
 from arena.envs import BatchedEnv
-from arena.files import check_directory, write_csv, write_json
+from arena.files import check_directory, relative_path, write_csv, write_json
 from arena.locks import output_folder
 from arena.profiles import profile_setting
 from arena.settings import setting
@@ -365,7 +365,7 @@ def run(victim: str, paths: Sequence[str | Path], seeds: Sequence[int], settings
             write_disruptor(out / disruptor_folder(by_id[run_id], run_id.seed), result)
         write_json(provenance(sorted({m.scenario for m in victims}), settings=settings.as_dict(), runs=len(results),
                               cached=done.cached, wall_time_s=round(time.perf_counter() - started, 3),
-                              cache=str(execution.cache),
+                              cache=relative_path(execution.cache),
                               victims=[{"checkpoint": m.label, "scenario": m.scenario, "sha256": m.sha256,
                                         "algo": m.algorithm("normal")} for m in victims], seeds=list(seeds)),
                    out / "run.json")

@@ -24,6 +24,7 @@ from agents.learner import ALGORITHMS
 from agents.model_zoo import ZOO_DIR, ZooError
 from agents.model_zoo import checkpoints as zoo_checkpoints
 from agents.policy import TeamPolicy, team_policy
+from arena.files import relative_path
 from arena.scenarios import NAMES
 
 if TYPE_CHECKING:
@@ -113,8 +114,29 @@ def load_population(paths: Sequence[str | Path], scenarios: Iterable[str] = NAME
             for directory in find_checkpoints(root):
                 checkpoint = load_checkpoint(directory)
                 if directory == root or "disruptor" not in checkpoint.meta:
-                    add(checkpoint, str(directory))
+                    add(checkpoint, member_label(directory))
     return members
+
+
+def member_label(directory: Path, zoo: Path = ZOO_DIR) -> str:
+    """The name a checkpoint goes by in results: `zoo/<env>/<algo>/seed-N` for a member of the shipped zoo,
+    otherwise its path relative to the working folder; never an absolute path, so committed results name no
+    machine's folders."""
+    resolved, zoo = directory.resolve(), zoo.resolve()
+    if resolved.is_relative_to(zoo):
+        return f"{ZOO}/{resolved.relative_to(zoo).as_posix()}"
+    return Path(relative_path(directory)).as_posix()
+
+
+def label_path(label: str, zoo: Path = ZOO_DIR) -> str:
+    """A label back to what `load_population` takes: `random` for "random/<scenario>", the zoo member's folder
+    for "zoo/...", else the (relative) path itself."""
+    head, _, rest = label.partition("/")
+    if head == RANDOM:
+        return RANDOM
+    if head == ZOO and rest:
+        return str(zoo / rest)
+    return label
 
 
 def default_population(zoo: Path = ZOO_DIR) -> list[Path]:
@@ -181,4 +203,4 @@ def victims(victim: str, paths: Sequence[str | Path], scenarios: Sequence[str] |
 
 
 __all__ = ["CheckpointError", "Member", "PopulationError", "default_population", "find_checkpoints",
-           "for_scenario", "load_population", "require_teams", "teams", "victims"]
+           "for_scenario", "label_path", "load_population", "member_label", "require_teams", "teams", "victims"]

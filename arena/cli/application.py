@@ -9,7 +9,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from importlib import import_module
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, NoReturn
+from typing import TYPE_CHECKING, Annotated, Any, NoReturn
 
 import typer
 
@@ -34,6 +34,7 @@ ReportOption = Annotated[bool, typer.Option(help="Write the tables, figures and 
 TRAIN_CONFIG, HYPERPARAMETERS = "agents.training:TrainConfig", "agents.learner:Hyperparameters"
 EVALUATION, DISRUPTION = "tournaments.evaluation:EvaluationSettings", "tournaments.disruption:DisruptSettings"
 EXECUTION = "tournaments.scheduling:Execution"
+REPORT = "results.report:ReportSettings"
 ZOO_PLAN = "tournaments.zoo_training:ZooPlan"
 ZooOption = Annotated[Path, typer.Option("--zoo", help="The zoo folder.", show_default="agents/zoo",
                                          default_factory=lambda: import_module("agents.model_zoo").ZOO_DIR)]
@@ -82,10 +83,11 @@ def finish(line: str, out: Path, report: bool) -> None:
 
 
 
-def make_report(runs: list[Path], out: Path, allow_mixed: bool = False, replays: bool = False) -> None:
-    from results.report import write_report
+def make_report(runs: list[Path], out: Path, allow_mixed: bool = False, replays: bool = False,
+                settings: dict[str, Any] | None = None) -> None:
+    from results.report import ReportSettings, write_report
 
     with one_line_errors():
-        files = write_report(runs, out, allow_mixed, replays)
+        files = write_report(runs, out, allow_mixed, replays, ReportSettings(**(settings or {})))
     typer.echo(f"report: {len(files)} files -> {out / 'REPORT.md'}")
 

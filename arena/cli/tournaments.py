@@ -12,6 +12,7 @@ from arena.cli.application import (
     EVALUATION,
     EXECUTION,
     HYPERPARAMETERS,
+    REPORT,
     EnvsOption,
     PopulationOption,
     ReportOption,
@@ -95,6 +96,7 @@ def disrupt(
 
 
 @app.command()
+@options_from(settings=Fields(REPORT))
 def report(
     runs: Annotated[list[Path], typer.Argument(help="Cross-play, disruption or training run directories (or "
                                                     "folders of them).")],
@@ -104,9 +106,23 @@ def report(
     replays: Annotated[bool, typer.Option(help="Add replays (a strip and GIFs) of each scenario's best and worst "
                                                "cross-play cells; needs the checkpoints where the cross-play "
                                                "found them.")] = False,
+    *, settings: dict[str, Any],
 ) -> None:
     """Tables (CSV, Markdown, LaTeX), Figure-2/3 style plots (PNG, PDF) and REPORT.md from finished runs."""
-    make_report(runs, out if out is not None else runs[0] / "report", allow_mixed, replays)
+    make_report(runs, out if out is not None else runs[0] / "report", allow_mixed, replays, settings)
+
+
+@app.command("export-episodes")
+def export_episodes(
+    run: Annotated[Path, typer.Argument(help="A cross-play run directory (its episodes.parquet).")],
+    out: Annotated[Path | None, typer.Option(help="The CSV file (default: RUN/episodes.csv).")] = None,
+) -> None:
+    """A cross-play run's per-episode results as CSV, one row per cell and configuration."""
+    from results.loading import export_episodes as export
+
+    with one_line_errors():
+        path = export(run, out if out is not None else run / "episodes.csv")
+    typer.echo(f"episodes written to {path}")
 
 
 @app.command()
