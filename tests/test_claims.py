@@ -6,7 +6,15 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from results.claims import beats_random, comparison_table, figure2, figure3, maddpg_over_ddpg, verdicts
+from results.claims import (
+    beats_random,
+    comparison_table,
+    figure2,
+    figure3,
+    finding_verdict,
+    maddpg_over_ddpg,
+    verdicts,
+)
 from results.runs import by_scenario
 
 ALGOS = ("maddpg", "m3ddpg", "ddpg")
@@ -128,3 +136,39 @@ def test_every_team_beats_random_actions_or_is_named() -> None:
     assert verdict["maddpg0 normal minus random normal, same adversaries"] == "undecided"
     assert verdict["maddpg1 normal minus random normal, same adversaries"] == "fails"
     assert decided(beats_random(by_scenario(weak))) == {"Sanity: every team beats random actions": "fails"}
+
+
+def test_four_verdicts_and_no_interval() -> None:
+    """Equal algorithms with a generous margin are equivalent; with no margin they stay undecided; one run per
+    algorithm leaves every Figure-2 comparison without an interval."""
+    equal = by_scenario(episodes({"maddpg": 0.0, "m3ddpg": 0.0}, {"maddpg": 0.0, "m3ddpg": 0.0}, seed=1,
+                                 config_effect=0.1))
+    assert set(decided(figure2(equal, {"keep-away": 2.0})).values()) == {"equivalent"}
+    assert set(decided(figure2(equal, {"keep-away": 1e-3})).values()) == {"undecided"}
+    lone = by_scenario(episodes({"maddpg": 0.0, "m3ddpg": 1.0}, {"maddpg": 0.0, "m3ddpg": 1.0}, seeds=1))
+    assert set(comparison_table(figure2(lone)).verdict) == {"no interval"}
+    assert set(decided(figure2(lone)).values()) == {"no interval"}
+
+
+def test_a_finding_fails_by_holm_and_holds_only_when_every_comparison_holds() -> None:
+    assert finding_verdict(["holds", "holds", "holds"], [0.9, 0.9, 0.9]) == "holds"
+    assert finding_verdict(["holds", "undecided", "holds"], [0.9, 0.5, 0.9]) == "undecided"
+    # one comparison below zero at p = 0.02 is a "fails" alone, but not after Holm over three (0.025 / 3)
+    assert finding_verdict(["holds", "fails", "holds"], [0.9, 0.02, 0.9]) == "undecided"
+    assert finding_verdict(["holds", "fails", "holds"], [0.9, 0.008, 0.9]) == "fails"
+    assert finding_verdict(["equivalent", "equivalent"], [0.5, 0.5]) == "equivalent"
+    assert finding_verdict(["no interval", "no interval"], [float("nan")] * 2) == "no interval"
+
+
+def test_co_trained_pairs_are_left_out_unless_asked_for() -> None:
+    """A run's normal team does far better against its own adversary (an offset on co-trained pairs only): the
+    default cross-run cells do not see it; pairs 'all' does, and Figure 2 then finds an effect that is not
+    there."""
+    data = episodes({"maddpg": 0.0, "m3ddpg": 0.0}, {"maddpg": 0.0, "m3ddpg": 0.0}, seeds=4, seed=2,
+                    config_effect=0.1, noise=0.2)
+    data.loc[data.normal_sha256 == data.adversary_sha256, "normal_reward"] += 5.0
+    cross = comparison_table(figure2(by_scenario(data)))
+    mixed = comparison_table(figure2(by_scenario(data, pairs="all")))
+    first = "m3ddpg vs maddpg minus maddpg vs maddpg"
+    assert abs(cross.set_index("comparison").difference[first]) < 0.3
+    assert mixed.set_index("comparison").difference[first] < -1.0
