@@ -35,7 +35,7 @@ from safetensors.torch import load_file, save
 from torch import Tensor
 
 import arena
-from agents.learner import ALGORITHMS
+from agents.algorithms import ALGORITHMS
 from arena.files import TEMPORARY, OutputError, atomic_write_bytes, unwritable, write_json
 from arena.profiles import PROFILES
 from arena.scenarios import SCENARIOS, ScenarioSpec

@@ -74,6 +74,17 @@ class EnsembleMLP(nn.Module):
             self.weights.append(nn.Parameter(weight.to(device)))
             self.biases.append(nn.Parameter(torch.zeros(members, 1, fan_out, dtype=dtype, device=device)))
 
+    @classmethod
+    def concatenate(cls, parts: list[EnsembleMLP]) -> EnsembleMLP:
+        """One ensemble of every part's members, in order (parts of one layer shape); a single part is itself."""
+        if len(parts) == 1:
+            return parts[0]
+        stacked = cls.__new__(cls)
+        nn.Module.__init__(stacked)
+        layers = zip(*(p.weights for p in parts), strict=True), zip(*(p.biases for p in parts), strict=True)
+        stacked.weights, stacked.biases = (nn.ParameterList([torch.cat(x).detach() for x in xs]) for xs in layers)
+        return stacked
+
     def forward(self, x: Tensor, feature_major: bool = False) -> Tensor:
         """(K, batch, in_features) -> (K, batch, out_features), or (K, out_features, batch) if feature_major."""
         return self.from_first_layer(linear(x, self.weights[0], self.biases[0]), feature_major)[0]

@@ -10,22 +10,21 @@ released TF code steps agents one after another). With every MAAL rate zero, M3D
 from __future__ import annotations
 
 import copy
-from collections.abc import Callable
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass
 from typing import Any
 
 import torch
-from torch import Tensor
+from torch import Tensor, nn
 from torch.nn import functional
 
-from agents import maal
+from agents.algorithms import ALGORITHMS, Algorithm, Member, check_algorithm
 from agents.ensemble import EnsembleMLP, linear
 from agents.replay import Batch, ReplayBuffer
 from agents.sampling import gumbel_softmax, softmax
 from arena.scenarios import ScenarioSpec
 from arena.settings import setting
 
-ALGORITHMS = ("maddpg", "m3ddpg", "ddpg")
 MAAL_VARIANTS = ("paper", "reference-code")
 TARGET_INITS = ("independent", "copy")
 
@@ -101,15 +100,16 @@ def first_layer_weight(critics: EnsembleMLP, mask: Tensor | None) -> Tensor:
 
 
 class CriticsAt:
-    """Every learner's critic at fixed observations obs (K, b, N, max_obs), for any number of action sets.
+    """Every learner's critic at fixed observations obs (K, b, N, max_obs), K rows of runs of N `agents` each, for
+    any number of action sets.
 
     The first layer is split into its observation and action columns: the observation product is computed once
     here and reused for every set of actions evaluated at these observations (MAAL takes dQ/da at one point and
     Q at another), and gradients are taken with respect to the action columns only.
     """
 
-    def __init__(self, critics: EnsembleMLP, obs: Tensor, mask: Tensor | None) -> None:
-        self.critics = critics
+    def __init__(self, critics: EnsembleMLP, obs: Tensor, mask: Tensor | None, agents: int) -> None:
+        self.critics, self.agents = critics, agents
         weight = first_layer_weight(critics, mask)
         split = obs.shape[-2] * obs.shape[-1]
         self.action_weight = weight[:, split:]  # (K, N * A, hidden)
@@ -130,76 +130,107 @@ class CriticsAt:
         """Learner k's gradient with respect to its own agent k's action, feature-major (K, A, b), for output
         gradients grad (K, b) at the point `forward` saw."""
         first = self.critics.backward(hidden, grad[..., None])[2]
-        k = self.action_weight.shape[0]  # learner k is agent k: its action columns are block k of N = K
-        own_weight = self.action_weight.unflatten(1, (k, -1)).diagonal(dim1=0, dim2=1).permute(2, 0, 1)  # (K, A, h)
+        n = self.agents  # row k is agent k % N of its run: its action columns are block k % N
+        own_weight = (self.action_weight.unflatten(0, (-1, n)).unflatten(2, (n, -1)).diagonal(dim1=1, dim2=2)
+                      .permute(0, 3, 1, 2).flatten(0, 1))  # (K, A, h)
         return torch.bmm(own_weight, first.transpose(1, 2))
 
 
-class Learner:
-    """Actors, critics, their targets and optimisers for all N agents of a scenario."""
+# hyper-parameters that may differ between the runs of one stack: they enter only an algorithm's own state
+PER_RUN = ("alpha", "alpha_team", "maal_variant", "target_init")
 
-    def __init__(self, spec: ScenarioSpec, algorithms: dict[str, str], hp: Hyperparameters,
-                 generator: torch.Generator, dtype: torch.dtype = torch.float32,
+
+def unshared_field(hps: Sequence[Hyperparameters]) -> tuple[str, int, int] | None:
+    """(field, run i, run j) for the first hyper-parameter outside `PER_RUN` on which runs i and j differ, else
+    None: runs of one stack share shapes, schedule and optimiser settings, so they step in lockstep."""
+    first = hps[0].as_dict()
+    for j, hp in enumerate(hps[1:], 1):
+        for name, value in hp.as_dict().items():
+            if name not in PER_RUN and value != first[name]:
+                return name, 0, j
+    return None
+
+
+class Learner:
+    """Actors, critics, their targets and optimisers for all N agents of a scenario, for K runs at once.
+
+    The runs' agents are stacked in the ensembles' leading dimension, row r * N + i being agent i of run r, and
+    one update round updates them all. Each run brings its own algorithms, initialisation generator and
+    per-run hyper-parameters (`PER_RUN`); rows never mix, so a run's numbers are those it gets alone. A single
+    mapping, Hyperparameters and generator make a lone run.
+    """
+
+    def __init__(self, spec: ScenarioSpec, algorithms: Mapping[str, str] | Sequence[Mapping[str, str]],
+                 hp: Hyperparameters | Sequence[Hyperparameters],
+                 generator: torch.Generator | Sequence[torch.Generator], dtype: torch.dtype = torch.float32,
                  device: str | torch.device = "cpu", compile: bool = False) -> None:
-        unknown = {algo for algo in algorithms.values() if algo not in ALGORITHMS}
-        if unknown:
-            raise ValueError(f"unknown algorithm {sorted(unknown)[0]!r}; choose from {', '.join(ALGORITHMS)}")
-        self.spec, self.hp, self.dtype, self.device = spec, hp, dtype, torch.device(device)
-        self.algorithms = [algorithms[agent] for agent in spec.agents]
+        runs = [algorithms] if isinstance(algorithms, Mapping) else list(algorithms)
+        hps = [hp] * len(runs) if isinstance(hp, Hyperparameters) else list(hp)
+        generators = [generator] * len(runs) if isinstance(generator, torch.Generator) else list(generator)
+        if not runs or len(hps) != len(runs) or len(generators) != len(runs):
+            raise ValueError(f"a stack needs one algorithm set, hyper-parameters and generator per run, got "
+                             f"{len(runs)}, {len(hps)} and {len(generators)}")
+        if (different := unshared_field(hps)) is not None:
+            name, i, j = different
+            raise ValueError(f"runs {i} and {j} cannot share a stack: their {name.replace('_', '-')} differs")
+        for algos in runs:
+            for algo in algos.values():
+                check_algorithm(algo)
+        self.spec, self.hp, self.hps, self.dtype, self.device = spec, hps[0], hps, dtype, torch.device(device)
+        self.runs = len(runs)
+        self.algorithms = [algos[agent] for algos in runs for agent in spec.agents]  # per row
         n, act = spec.num_agents, spec.act_dim
         obs_dims = list(spec.obs_dims)
         # observations are stored zero-padded to the widest agent's, (N, max_obs): actor i reads row i as it is and
         # the critics read all rows flattened; weights on padding zeros never get a gradient
         self.max_obs = max(obs_dims)
         critic_in = n * self.max_obs + n * act
-        joint = sum(obs_dims) + n * act
+        members = [Member(r * n + i, i, spec, hps[r]) for r in range(self.runs) for i in range(n)]
 
-        # a DDPG critic is local, Q_i(o_i, a_i): the centralised critic with the first-layer weights on everything
-        # else masked to zero (and their gradients too, so they never move)
-        mask = torch.ones(n, critic_in, 1, dtype=dtype)
+        # an algorithm's critic inputs: the centralised critic with the first-layer weights on every agent it does
+        # not read masked to zero (and their gradients too, so they never move); DDPG's is Q_i(o_i, a_i)
+        mask = torch.zeros(len(members), critic_in, 1, dtype=dtype)
         critic_fan_in = []
-        for i, algo in enumerate(self.algorithms):
-            if algo == "ddpg":
-                mask[i] = 0.0
-                mask[i, i * self.max_obs:(i + 1) * self.max_obs] = 1.0
-                start = n * self.max_obs + i * act
-                mask[i, start:start + act] = 1.0
-                critic_fan_in.append(obs_dims[i] + act)
-            else:
-                critic_fan_in.append(joint)
-        self.critic_mask = mask.to(self.device) if "ddpg" in self.algorithms else None
+        for member, algo in zip(members, self.algorithms, strict=True):
+            seen = ALGORITHMS[algo].critic_inputs(member)
+            for j in seen:
+                mask[member.row, j * self.max_obs:(j + 1) * self.max_obs] = 1.0
+                start = n * self.max_obs + j * act
+                mask[member.row, start:start + act] = 1.0
+            critic_fan_in.append(sum(obs_dims[j] for j in seen) + len(seen) * act)
+        self.critic_mask = None if bool(mask.all()) else mask.to(self.device)
 
-        kw: dict[str, Any] = {"generator": generator, "dtype": dtype, "device": self.device}
-        self.actors = EnsembleMLP(n, self.max_obs, hp.hidden, act, fan_in=obs_dims, **kw)
-        self.critics = EnsembleMLP(n, critic_in, hp.hidden, 1, fan_in=critic_fan_in, **kw)
-        if hp.target_init == "independent":
-            # both released code bases build the targets as networks of their own, randomly initialised like the
-            # online ones and only ever moved by Polyak averaging (there is no initial copy)
-            self.target_actors = EnsembleMLP(n, self.max_obs, hp.hidden, act, fan_in=obs_dims, **kw)
-            self.target_critics = EnsembleMLP(n, critic_in, hp.hidden, 1, fan_in=critic_fan_in, **kw)
-        else:
-            self.target_actors, self.target_critics = copy.deepcopy(self.actors), copy.deepcopy(self.critics)
+        networks = []
+        for r, (hp_r, g) in enumerate(zip(hps, generators, strict=True)):
+            kw: dict[str, Any] = {"generator": g, "dtype": dtype, "device": self.device}
+            fan_in = critic_fan_in[r * n:(r + 1) * n]
+            actors = EnsembleMLP(n, self.max_obs, hp_r.hidden, act, fan_in=obs_dims, **kw)
+            critics = EnsembleMLP(n, critic_in, hp_r.hidden, 1, fan_in=fan_in, **kw)
+            if hp_r.target_init == "independent":
+                # both released code bases build the targets as networks of their own, randomly initialised like
+                # the online ones and only ever moved by Polyak averaging (there is no initial copy)
+                targets = (EnsembleMLP(n, self.max_obs, hp_r.hidden, act, fan_in=obs_dims, **kw),
+                           EnsembleMLP(n, critic_in, hp_r.hidden, 1, fan_in=fan_in, **kw))
+            else:
+                targets = (copy.deepcopy(actors), copy.deepcopy(critics))
+            networks.append((actors, critics, *targets))
+        self.actors, self.critics, self.target_actors, self.target_critics = (
+            EnsembleMLP.concatenate(list(parts)) for parts in zip(*networks, strict=True))
         self.target_actors.requires_grad_(False)
         self.target_critics.requires_grad_(False)
+        # Adam and Polyak averaging see every run's parameters as tensors of their own (views of the stack's):
+        # elementwise kernels round their vectorised body and their scalar tail differently, so a run must sit
+        # where it sits alone, at the start of a tensor of its own size, for its numbers to be its lone run's
+        self.run_actors, self.run_critics = self.run_views(self.actors), self.run_views(self.critics)
+        self.run_target_actors = self.run_views(self.target_actors)
+        self.run_target_critics = self.run_views(self.target_critics)
         fused = True if self.device.type in ("cpu", "cuda") else None  # None: torch picks for other devices
-        self.actor_optimizer = torch.optim.Adam(self.actors.parameters(), lr=hp.lr_actor, fused=fused)
-        self.critic_optimizer = torch.optim.Adam(self.critics.parameters(), lr=hp.lr_critic, fused=fused)
+        self.actor_optimizer = torch.optim.Adam(self.run_actors, lr=self.hp.lr_actor, fused=fused)
+        self.critic_optimizer = torch.optim.Adam(self.run_critics, lr=self.hp.lr_critic, fused=fused)
 
-        # MAAL rates (learner i, agent j): opponents alpha, teammates alpha_team, never the learner's own agent
-        team = [spec.role(agent) for agent in spec.agents]
-        rates = torch.tensor([[0.0 if i == j else (hp.alpha if team[i] != team[j] else hp.alpha_team)
-                               for j in range(n)] for i in range(n)], dtype=dtype)
-        minimax = torch.tensor([algo == "m3ddpg" for algo in self.algorithms])[:, None]
-        if hp.maal_variant == "paper":
-            self.critic_rates = torch.where(minimax, rates, 0.0)
-            self.actor_rates = self.critic_rates.clone()
-        else:  # the released code: every other agent gets alpha in the critic target; the actor ignores MAAL
-            others = ~torch.eye(n, dtype=torch.bool)
-            self.critic_rates = torch.where(minimax & others, torch.tensor(hp.alpha, dtype=dtype), 0.0)
-            self.actor_rates = torch.zeros_like(rates)
-        self.critic_rates, self.actor_rates = self.critic_rates.to(self.device), self.actor_rates.to(self.device)
-        # fixed at construction, so the update round never reads a device value to decide its path
-        self.critic_maal, self.actor_maal = bool(self.critic_rates.any()), bool(self.actor_rates.any())
+        # each algorithm present, in registration order, with its own members' state (M3DDPG: its MAAL rates)
+        self.parts = [ALGORITHMS[name]([m for m in members if self.algorithms[m.row] == name], len(members),
+                                       dtype, self.device) for name in ALGORITHMS if name in self.algorithms]
         # Inductor fuses the elementwise work between the products and removes most per-op overhead (README:
         # Speed). The random numbers are drawn outside, so a compiled run is as repeatable as an eager one, though
         # not bit-identical to it (fused kernels round differently).
@@ -208,6 +239,32 @@ class Learner:
         self._actor_gradients: Callable[[Batch, Tensor], tuple[list[Tensor], Tensor]] = (
             torch.compile(self.actor_gradients, fullgraph=True, dynamic=False) if compile else self.actor_gradients)
 
+    def run_views(self, network: EnsembleMLP) -> list[Tensor]:
+        """Every run's rows of every parameter, run by run, as leaf tensors sharing the stack's memory (a lone
+        run's: the parameters themselves)."""
+        if self.runs == 1:
+            return list(network.parameters())
+        n = self.spec.num_agents
+        return [nn.Parameter(param.detach()[r * n:(r + 1) * n], requires_grad=param.requires_grad)
+                for r in range(self.runs) for param in network.parameters()]
+
+    def optimizer_state(self, optimizer: torch.optim.Optimizer, run: int) -> dict[int, dict[str, Tensor]]:
+        """Run `run`'s Adam state, indexed as its lone run's optimizer indexes it."""
+        per_run = len(optimizer.param_groups[0]["params"]) // self.runs
+        state = optimizer.state_dict()["state"]
+        return {j: state[run * per_run + j] for j in range(per_run) if run * per_run + j in state}
+
+    def load_optimizer_states(self, optimizer: torch.optim.Optimizer, states: Sequence[dict[int, dict[str, Tensor]]]
+                              ) -> None:
+        """Every run's Adam state, as `optimizer_state` gives them."""
+        per_run = len(optimizer.param_groups[0]["params"]) // self.runs
+        merged = {run * per_run + j: value for run, state in enumerate(states) for j, value in state.items()}
+        optimizer.load_state_dict({"state": merged, "param_groups": optimizer.state_dict()["param_groups"]})
+
+    def part(self, name: str) -> Algorithm:
+        """The algorithm `name`'s part of this learner (its state, e.g. M3DDPG's rates)."""
+        return next(part for part in self.parts if part.name == name)
+
     # ---- acting ----------------------------------------------------------------------------------------------
 
     def pad_observations(self, obs: dict[str, Tensor]) -> Tensor:
@@ -215,54 +272,81 @@ class Learner:
         return torch.stack([functional.pad(obs[agent], (0, self.max_obs - obs[agent].shape[-1]))
                             for agent in self.spec.agents], 1)
 
-    def act(self, obs: Tensor, generator: torch.Generator | None, deterministic: bool = False) -> Tensor:
-        """Actions (B, N, A) of every agent for padded observations (B, N, max_obs)."""
-        logits = self.actors(obs.transpose(0, 1))  # (N, B, A)
-        actions = softmax(logits) if deterministic else gumbel_softmax(logits, generator)
-        return actions.transpose(0, 1)
+    def logits(self, obs: Tensor) -> Tensor:
+        """Every row's logits (K * N, B, A) for the runs' padded observations (K, B, N, max_obs)."""
+        return self.actors(obs.transpose(1, 2).flatten(0, 1))
+
+    def act(self, obs: Tensor, generators: torch.Generator | Sequence[torch.Generator] | None,
+            deterministic: bool = False) -> Tensor:
+        """Actions (K, B, N, A) of every agent of every run for padded observations (K, B, N, max_obs); run r's
+        Gumbel noise comes from generators[r] (one generator: a lone run)."""
+        logits = self.logits(obs)
+        if deterministic:
+            actions = softmax(logits)
+        else:
+            per_run = [generators] if isinstance(generators, torch.Generator) else list(generators or ())
+            if len(per_run) != self.runs:
+                raise ValueError(f"acting needs one generator per run ({self.runs}), got {len(per_run)}")
+            shape = (self.spec.num_agents, *logits.shape[1:])
+            uniform = torch.cat([torch.rand(shape, generator=g, dtype=self.dtype, device=self.device)
+                                 for g in per_run])
+            actions = gumbel_softmax(logits, uniform)
+        return actions.unflatten(0, (self.runs, -1)).transpose(1, 2)
 
     # ---- learning --------------------------------------------------------------------------------------------
 
     def critics_at(self, critics: EnsembleMLP, obs: Tensor) -> CriticsAt:
-        return CriticsAt(critics, obs, self.critic_mask)
+        return CriticsAt(critics, obs, self.critic_mask, self.spec.num_agents)
 
     def q(self, critics: EnsembleMLP, obs: Tensor, actions: Tensor) -> Tensor:
-        """Q_k(x_k, a_k) for every learner k: obs (K, b, N, max_obs), actions (K, b, N, A) -> (K, b)."""
+        """Q_k(x_k, a_k) for every row k: obs (K * N, b, N, max_obs), actions (K * N, b, N, A) -> (K * N, b)."""
         return self.critics_at(critics, obs).forward(actions)[0]
 
     @torch.no_grad()
-    def update(self, replay: ReplayBuffer, generator: torch.Generator) -> dict[str, Tensor]:
-        """One update round: for every learner a critic step and an actor step, then Polyak averaging.
+    def update(self, replay: ReplayBuffer, generators: torch.Generator | Sequence[torch.Generator]
+               ) -> dict[str, Tensor]:
+        """One update round of every run: for every learner a critic step and an actor step, then Polyak
+        averaging. Run r's minibatches and noise come from generators[r] (one generator: a lone run).
 
         The gradients are the explicit products of `agents.ensemble`; no autograd graph is built.
         """
+        per_run = [generators] if isinstance(generators, torch.Generator) else list(generators)
         n, b, act = self.spec.num_agents, self.hp.batch_size, self.spec.act_dim
-        rows = replay.sample((n, b), generator)  # learner k's minibatch is rows[k]
-        next_uniform = torch.rand((n, act, n * b), generator=generator, dtype=self.dtype, device=self.device)
-        own_uniform = torch.rand((n, act, b), generator=generator, dtype=self.dtype, device=self.device)
+        draws = []
+        for run, generator in enumerate(per_run):  # each run draws what it draws alone, in the same order
+            index = replay.sample_index(run, (n, b), generator)  # learner k's minibatch is row k
+            draws.append((index,
+                          torch.rand((n, act, n * b), generator=generator, dtype=self.dtype, device=self.device),
+                          torch.rand((n, act, b), generator=generator, dtype=self.dtype, device=self.device)))
+        indices, next_uniform, own_uniform = (torch.cat(parts) for parts in zip(*draws, strict=True))
+        rows = replay.gather(indices)
         batch = replay.split(rows)
         critic_grads, error = self._critic_gradients(batch, replay.observations_and_actions(rows), next_uniform)
         self._step(self.critic_optimizer, critic_grads)
         actor_grads, actor_loss = self._actor_gradients(batch, own_uniform)
         self._step(self.actor_optimizer, actor_grads)
-        torch._foreach_lerp_(list(self.target_critics.parameters()), list(self.critics.parameters()), self.hp.tau)
-        torch._foreach_lerp_(list(self.target_actors.parameters()), list(self.actors.parameters()), self.hp.tau)
+        torch._foreach_lerp_(self.run_target_critics, self.run_critics, self.hp.tau)
+        torch._foreach_lerp_(self.run_target_actors, self.run_actors, self.hp.tau)
         return {"critic_loss": error.square().mean(1), "actor_loss": actor_loss}
 
     def critic_gradients(self, batch: Batch, inputs: Tensor, next_uniform: Tensor) -> tuple[list[Tensor], Tensor]:
-        """The critics' clipped gradients on the mean squared TD error, and the TD errors (K, b). inputs: the batch's
-        observations and actions side by side; next_uniform: the target actions' Gumbel noise, (N, A, K * b)."""
+        """The critics' clipped gradients on the mean squared TD error, and the TD errors (K * N, b). inputs: the
+        batch's observations and actions side by side; next_uniform: the target actions' Gumbel noise,
+        (K * N, A, N * b)."""
         hp, n, b = self.hp, self.spec.num_agents, self.hp.batch_size
-        rewards = batch.rewards.diagonal(dim1=0, dim2=2).T  # learner k's own reward on its batch, (K, b)
+        runs = self.runs
+        # learner k's own reward on its batch, (K * N, b)
+        rewards = batch.rewards.unflatten(0, (runs, n)).diagonal(dim1=1, dim2=3).transpose(1, 2).flatten(0, 1)
         # Eq. 14: the target under perturbed target actions a'*_j = mu'_j(o'_j) + eps'_j, from the target critic.
-        # Target actor j acts on agent j's next observation in every learner's batch: (N, K * b, A).
-        next_logits = self.target_actors(batch.next_obs.flatten(0, 1).transpose(0, 1), feature_major=True)
-        next_actions = gumbel_softmax(next_logits, next_uniform, dim=1)  # (N, A, K * b)
-        next_actions = next_actions.view(n, -1, n, b).permute(2, 3, 0, 1).contiguous()  # (K, b, N, A)
+        # Target actor j of a run acts on agent j's next observation in every learner's batch of that run:
+        # (K * N, N * b, max_obs).
+        next_obs = batch.next_obs.unflatten(0, (runs, n)).flatten(1, 2).transpose(1, 2).flatten(0, 1)
+        next_logits = self.target_actors(next_obs, feature_major=True)
+        next_actions = gumbel_softmax(next_logits, next_uniform, dim=1)  # (K * N, A, N * b)
+        next_actions = next_actions.view(runs, n, -1, n, b).permute(0, 3, 4, 1, 2).reshape(runs * n, b, n, -1)
         target_critics = self.critics_at(self.target_critics, batch.next_obs)
-        if self.critic_maal:
-            next_actions = maal.perturb(target_critics.action_gradient, next_actions, self.critic_rates,
-                                        hp.maal_steps)
+        for part in self.parts:
+            next_actions = part.target_actions(target_critics, next_actions)
         # `done` is always 0: the value bootstraps through the 25-step limit
         target = rewards + hp.gamma * target_critics.forward(next_actions)[0]
 
@@ -275,19 +359,22 @@ class Learner:
         return clip_per_member(grads, hp.grad_clip), error
 
     def actor_gradients(self, batch: Batch, own_uniform: Tensor) -> tuple[list[Tensor], Tensor]:
-        """The actors' clipped gradients and losses (K,) under the current critics; own_uniform: the Gumbel noise of
-        the actors' fresh actions, (K, A, b). Logits, actions and their gradients are feature-major, (K, A, b)."""
-        hp, b = self.hp, self.hp.batch_size
+        """The actors' clipped gradients and losses (K * N,) under the current critics; own_uniform: the Gumbel
+        noise of the actors' fresh actions, (K * N, A, b). Logits, actions and their gradients are feature-major,
+        (K * N, A, b)."""
+        hp, n, b = self.hp, self.spec.num_agents, self.hp.batch_size
+        runs = self.runs
         # Eq. 13: the actor's fresh action against the buffer's other actions, perturbed at that point
-        own_obs = batch.obs.diagonal(dim1=0, dim2=2).permute(2, 0, 1)  # (K, b, max_obs)
+        own_obs = batch.obs.unflatten(0, (runs, n)).diagonal(dim1=1, dim2=3).permute(0, 3, 1, 2).flatten(0, 1)
         logits, hidden = self.actors.from_first_layer(linear(own_obs, self.actors.weights[0], self.actors.biases[0]),
                                                       feature_major=True)
         own = gumbel_softmax(logits, own_uniform, dim=1)
         actions = batch.actions.contiguous()
-        actions.diagonal(dim1=0, dim2=2).copy_(own.permute(2, 1, 0))  # learner k's own action in row k
+        # learner k's own action in its agent's slot
+        actions.unflatten(0, (runs, n)).diagonal(dim1=1, dim2=3).copy_(own.unflatten(0, (runs, n)).permute(0, 3, 2, 1))
         critics = self.critics_at(self.critics, batch.obs)
-        if self.actor_maal:
-            actions = maal.perturb(critics.action_gradient, actions, self.actor_rates, hp.maal_steps)
+        for part in self.parts:
+            actions = part.actor_actions(critics, actions)
         q, critic_hidden = critics.forward(actions)
         # loss_k = -mean_b Q_k + actor_reg * mean(logits_k^2); the perturbation carries no gradient, so dloss/dQ
         # reaches only the own action, then the softmax of the Gumbel-perturbed logits
@@ -299,18 +386,21 @@ class Learner:
         return clip_per_member(grads, hp.grad_clip), loss
 
     def _step(self, optimizer: torch.optim.Optimizer, grads: list[Tensor]) -> None:
-        for param, grad in zip(optimizer.param_groups[0]["params"], grads, strict=True):
+        n = self.spec.num_agents
+        per_run = [grad[r * n:(r + 1) * n] for r in range(self.runs) for grad in grads]
+        for param, grad in zip(optimizer.param_groups[0]["params"], per_run, strict=True):
             param.grad = grad
         optimizer.step()
 
     # ---- state -----------------------------------------------------------------------------------------------
 
-    def actor_tensors(self) -> dict[str, Tensor]:
-        """Each agent's actor at its true input width: `actor.<agent>.<layer>.weight|bias`."""
+    def actor_tensors(self, run: int = 0) -> dict[str, Tensor]:
+        """Each agent's actor of run `run` at its true input width: `actor.<agent>.<layer>.weight|bias`."""
         tensors = {}
         for i, agent in enumerate(self.spec.agents):
+            row = run * self.spec.num_agents + i
             for layer, (weight, bias) in enumerate(zip(self.actors.weights, self.actors.biases, strict=True)):
                 rows = self.spec.obs_dims[i] if layer == 0 else weight.shape[1]
-                tensors[f"actor.{agent}.{layer}.weight"] = weight[i, :rows].detach().contiguous()
-                tensors[f"actor.{agent}.{layer}.bias"] = bias[i, 0].detach().contiguous()
+                tensors[f"actor.{agent}.{layer}.weight"] = weight[row, :rows].detach().contiguous()
+                tensors[f"actor.{agent}.{layer}.bias"] = bias[row, 0].detach().contiguous()
         return tensors

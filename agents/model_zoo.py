@@ -23,8 +23,8 @@ from pathlib import Path
 
 import torch
 
+from agents.algorithms import ALGORITHMS
 from agents.checkpoint import META, WEIGHTS, Checkpoint, CheckpointError, load_checkpoint, sha256_file
-from agents.learner import ALGORITHMS
 from arena.files import atomic_write_bytes
 from arena.scenarios import NAMES
 

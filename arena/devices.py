@@ -33,3 +33,19 @@ def check_compiler(device: str) -> None:
     if not device.startswith("cuda") and shutil.which(compiler) is None:
         raise ValueError(f"compiling on CPU needs a C++ compiler and {compiler!r} is not on PATH; install g++ "
                          "(or set CXX), or train without --compile")
+
+
+def free_memory(device: str) -> int:
+    """Bytes a run could still take on `device`: free GPU memory, or the host's available memory."""
+    import os
+
+    import torch
+
+    if torch.device(device).type == "cuda":
+        return int(torch.cuda.mem_get_info(torch.device(device))[0])
+    try:
+        with open("/proc/meminfo") as handle:  # MemAvailable counts reclaimable caches, unlike free pages
+            fields = dict(line.split(":", 1) for line in handle)
+        return int(fields["MemAvailable"].split()[0]) * 1024
+    except (OSError, KeyError, ValueError):
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")

@@ -42,8 +42,10 @@ class Bodies:
 class Physics:
     """Batched contact forces and integration for one scenario, on one dtype and device."""
 
-    def __init__(self, bodies: Bodies, profile: Profile, dtype: torch.dtype, device: torch.device) -> None:
+    def __init__(self, bodies: Bodies, profile: Profile, dtype: torch.dtype, device: torch.device,
+                 blocks: int = 1) -> None:
         self.movable = bodies.movable
+        self.blocks = blocks  # worlds in this many equal blocks, each computed as a batch of its own would be
         self.position_first = profile.position_first
         self.action_sign = profile.action_sign
         num_agents = len(bodies.agent_size)
@@ -85,7 +87,13 @@ class Physics:
         delta = entities[self.pair_first] - entities[self.pair_second]  # (P, 2, B)
         dist = delta.square().sum(1).sqrt()
         # penetration = logaddexp(0, -(dist - dist_min) / k) * k, i.e. a softplus with sharpness 1/k
-        penetration = functional.softplus(-(dist - self.pair_min_dist) / CONTACT_MARGIN) * CONTACT_MARGIN
+        overlap = -(dist - self.pair_min_dist) / CONTACT_MARGIN
+        if self.blocks > 1:  # softplus rounds its vectorised body and its scalar tail differently: block by block,
+            # every block's numbers are those of a batch of its own
+            soft = torch.cat([functional.softplus(block.contiguous()) for block in overlap.chunk(self.blocks, -1)], -1)
+        else:
+            soft = functional.softplus(overlap)
+        penetration = soft * CONTACT_MARGIN
         force = CONTACT_FORCE * delta / dist[:, None] * penetration[:, None]
         return (self.incidence @ force.flatten(1)).view_as(agent_pos)
 

@@ -45,7 +45,7 @@ def test_the_disruptor_learns_from_minus_the_frozen_teams_reward(scenario, tmp_p
     run = Disruptor(member.checkpoint, 0, DisruptSettings(episodes=100, hp=FAST))
     before = {k: v.clone() for k, v in member.checkpoint.tensors.items()}
     run.run_batch(50)
-    rewards = run.replay.split(run.replay.rows[: len(run.replay)]).rewards
+    rewards = run.replay.split(run.replay.rows[0, : len(run.replay)]).rewards
     assert len(run.replay) == 50 * 25 and rewards.shape[1] == 1  # one learner: the adversary
     if scenario == "keep-away":  # the normal reward is -dist(goal) <= 0, so minus it is >= 0
         assert (rewards >= 0).all() and (rewards > 0).any()

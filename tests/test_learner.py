@@ -176,9 +176,9 @@ def test_reference_code_acts_only_through_the_critic_target() -> None:
     replay = filled_replay(make_learner("maddpg"))
     base = run_rounds(make_learner("maddpg"), replay)
     reference = make_learner("m3ddpg", alpha=0.1, maal_variant="reference-code")
-    reference.critic_rates.zero_()
+    reference.part("m3ddpg").critic_rates.zero_()
     paper = make_learner("m3ddpg", alpha=0.1)
-    paper.critic_rates = torch.zeros_like(paper.critic_rates)
+    paper.part("m3ddpg").critic_rates = torch.zeros_like(paper.part("m3ddpg").critic_rates)
     assert all(torch.equal(a, b) for a, b in zip(base, run_rounds(reference, replay), strict=True))
     assert not all(torch.equal(a, b) for a, b in zip(base, run_rounds(paper, replay), strict=True))
 
@@ -220,8 +220,8 @@ def test_targets_start_independent_or_as_copies() -> None:
 
 def test_actor_and_critic_rates_are_separate_tensors() -> None:
     learner = make_learner("m3ddpg", alpha=0.1)
-    learner.actor_rates.zero_()
-    assert learner.critic_rates.any()
+    learner.part("m3ddpg").actor_rates.zero_()
+    assert learner.part("m3ddpg").critic_rates.any()
 
 
 def test_maal_rates_are_the_papers() -> None:
@@ -230,12 +230,12 @@ def test_maal_rates_are_the_papers() -> None:
         for variant in ("paper", "reference-code"):
             learner = make_learner("m3ddpg", scenario, alpha=0.1, alpha_team=0.001, maal_variant=variant)
             critic, actor = oracle_rates(learner)
-            torch.testing.assert_close(learner.critic_rates, critic, rtol=0, atol=0)
-            torch.testing.assert_close(learner.actor_rates, actor, rtol=0, atol=0)
+            torch.testing.assert_close(learner.part("m3ddpg").critic_rates, critic, rtol=0, atol=0)
+            torch.testing.assert_close(learner.part("m3ddpg").actor_rates, actor, rtol=0, atol=0)
     mixed = make_learner({"adversary_0": "m3ddpg", "adversary_1": "maddpg", "adversary_2": "ddpg",
                           "agent_0": "m3ddpg"}, alpha=0.1)
-    torch.testing.assert_close(mixed.critic_rates, oracle_rates(mixed)[0], rtol=0, atol=0)
-    assert (mixed.critic_rates[1:3] == 0).all() and (mixed.critic_rates[0] > 0).sum() == 3
+    torch.testing.assert_close(mixed.part("m3ddpg").critic_rates, oracle_rates(mixed)[0], rtol=0, atol=0)
+    assert (mixed.part("m3ddpg").critic_rates[1:3] == 0).all() and (mixed.part("m3ddpg").critic_rates[0] > 0).sum() == 3
 
 
 @pytest.mark.parametrize("field", ["batch_size", "lr_actor", "maal_steps"])

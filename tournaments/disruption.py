@@ -101,7 +101,7 @@ class LearnerTeam:
         self.agents = list(learner.spec.agents)
 
     def logits(self, obs: dict[str, Tensor]) -> Tensor:
-        return self.learner.actors(self.learner.pad_observations(obs).transpose(0, 1))
+        return self.learner.logits(self.learner.pad_observations(obs)[None])
 
 
 def zero_sum(env: BatchedEnv, rewards: Mapping[str, Tensor], learners: int) -> Tensor:
@@ -116,9 +116,9 @@ class Disruptor(Rollout):
         spec = victim.spec
         learners = len(spec.adversary_team)
         self.victim = TeamPolicy(victim, "normal", device=settings.device)
-        super().__init__(spec, dict.fromkeys(spec.adversary_team, "ddpg"),
-                         replace(settings.hp, hidden=victim.hidden),  # one network size per checkpoint
-                         seed, settings.num_envs, settings.profile, settings.device, frozen=self.victim,
+        super().__init__(spec, [dict.fromkeys(spec.adversary_team, "ddpg")],
+                         [replace(settings.hp, hidden=victim.hidden)],  # one network size per checkpoint
+                         [seed], settings.num_envs, settings.profile, settings.device, frozen=[self.victim],
                          deterministic_frozen=settings.deterministic,
                          objective=lambda env, rewards: zero_sum(env, rewards, learners))
         self.victim_checkpoint, self.seed, self.settings = victim, seed, settings

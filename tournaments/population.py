@@ -18,9 +18,9 @@ from typing import TYPE_CHECKING
 
 import torch
 
+from agents.algorithms import ALGORITHMS
 from agents.baselines import RANDOM, random_checkpoint
 from agents.checkpoint import META, WEIGHTS, Checkpoint, CheckpointError, load_checkpoint
-from agents.learner import ALGORITHMS
 from agents.model_zoo import ZOO_DIR, ZooError
 from agents.model_zoo import checkpoints as zoo_checkpoints
 from agents.policy import TeamPolicy, team_policy

@@ -33,8 +33,9 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from agents.algorithms import ALGORITHMS
 from agents.checkpoint import load_checkpoint
-from agents.learner import ALGORITHMS, Hyperparameters
+from agents.learner import Hyperparameters
 from agents.model_zoo import ZOO_DIR, Entry, ZooError, add_member, member_dir, read_manifest
 from agents.policy import TeamPolicy
 from agents.training import STATE, STATE_META, TrainConfig, train

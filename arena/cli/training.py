@@ -34,7 +34,9 @@ def train(
     normal_algo: Annotated[str | None, typer.Option(help="The normal team's algorithm, over --algo.")] = None,
     adversary_algo: Annotated[str | None, typer.Option(help="The adversary's algorithm, over --algo.")] = None,
     seeds: Annotated[str | None, typer.Option(help="Comma-separated seeds; each trains into --out/seed-<s>.")] = None,
-    jobs: Annotated[int, typer.Option(help="Seeds trained in parallel (joblib processes).")] = 1,
+    jobs: Annotated[int, typer.Option(help="Processes the seeds are split over (joblib).")] = 1,
+    batch: Annotated[int, typer.Option(help="Seeds trained as one batch in a process (one stacked learner and "
+                                            "env); 0 splits the seeds evenly over --jobs.")] = 0,
     out: Annotated[Path | None, typer.Option(help="Run directory (default runs/train-<env>-<algos>-<time>).")] = None,
     resume: Annotated[bool, typer.Option(help="Continue the run in --out from its training state (or start it "
                                               "if there is none yet).")] = False,
@@ -42,7 +44,7 @@ def train(
 ) -> None:
     """Train MADDPG / M3DDPG / DDPG teams on a scenario and write checkpoints the arena can load."""
     from agents.learner import Hyperparameters
-    from agents.training import TrainConfig, saved_episodes, train, train_seeds
+    from agents.training import Diverged, TrainConfig, saved_episodes, train, train_seeds
     from arena.display import TrainBars
     from arena.files import writable_directory
     from arena.scenarios import canonical_name
@@ -59,8 +61,10 @@ def train(
                     path = train(settings, out, resume, progress=bars)
                 typer.echo(f"checkpoint written to {path}")
                 return
-            for path in train_seeds(settings, parse_ints(seeds, "--seeds"), out, jobs, resume):
+            for path in train_seeds(settings, parse_ints(seeds, "--seeds"), out, jobs, resume, batch):
                 typer.echo(f"trained {path}")
+        except Diverged as error:  # the other runs of the batch finished
+            fail(str(error))
         except KeyboardInterrupt:
             runs = [out] if seeds is None else sorted(out.glob("seed-*"))
             saved = ", ".join(f"{run} at episode {saved_episodes(run) or 0}" for run in runs) or "none"

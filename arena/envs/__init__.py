@@ -11,7 +11,7 @@ resets together; stepping an ended batch is an error.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
@@ -45,9 +45,12 @@ class BatchedEnv:
 
     def __init__(self, scenario: str, num_envs: int, profile: str | Profile = "mpe2",
                  dtype: torch.dtype = torch.float32, device: str | torch.device = "cpu",
-                 seed: int | None = None, max_cycles: int = MAX_CYCLES, compile: bool = False) -> None:
+                 seed: int | Sequence[int] | None = None, max_cycles: int = MAX_CYCLES, compile: bool = False) -> None:
         if not isinstance(num_envs, int) or num_envs < 1:
             raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
+        seeds = [seed] if seed is None or isinstance(seed, int) else list(seed)
+        if not seeds or num_envs % len(seeds):
+            raise ValueError(f"{len(seeds)} world streams cannot split {num_envs} worlds evenly")
         if dtype not in (torch.float32, torch.float64):
             raise ValueError(f"dtype must be torch.float32 or torch.float64, got {dtype}")
         if not isinstance(max_cycles, int) or max_cycles < 1:
@@ -60,10 +63,12 @@ class BatchedEnv:
         self.device = torch.device(device)
         self.max_cycles = max_cycles
         self.rules = rules(self.profile, dtype, self.device)
-        self.physics = Physics(self.spec.bodies, self.profile, dtype, self.device)
-        self.generator = torch.Generator(device=self.device)
-        # unseeded envs take their seed from torch's global generator, so torch.manual_seed makes them repeatable
-        self.generator.manual_seed(seed if seed is not None else int(torch.randint(2**62, (1,)).item()))
+        self.physics = Physics(self.spec.bodies, self.profile, dtype, self.device, blocks=len(seeds))
+        # unseeded envs take their seed from torch's global generator, so torch.manual_seed makes them repeatable.
+        # Several seeds split the worlds into equal blocks, block r drawn from stream r: K runs' worlds as one env,
+        # each run's draws what they would be in an env of its own
+        self.generators = [torch.Generator(device=self.device).manual_seed(
+            s if s is not None else int(torch.randint(2**62, (1,)).item())) for s in seeds]
         self.agents: list[str] = list(self.spec.agents)
         self.obs_dims: dict[str, int] = dict(zip(self.agents, self.spec.obs_dims, strict=True))
         self.act_dims: dict[str, int] = dict.fromkeys(self.agents, self.spec.act_dim)
@@ -78,6 +83,13 @@ class BatchedEnv:
             # every scenario, dtype, profile and batch size specialises the one `transition` function
             torch._dynamo.config.recompile_limit = max(torch._dynamo.config.recompile_limit, 64)
             self._transition = torch.compile(self.transition, fullgraph=True)
+
+    @property
+    def generator(self) -> torch.Generator:
+        """The stream of fresh draws of an env with one stream."""
+        if len(self.generators) != 1:
+            raise ValueError(f"this env draws its worlds from {len(self.generators)} streams; use env.generators")
+        return self.generators[0]
 
     @property
     def name(self) -> str:
@@ -104,8 +116,16 @@ class BatchedEnv:
         return dict(zip(self.agents, self.observe(self.state), strict=True))
 
     def sample_state(self, n: int) -> WorldState:
-        """Fresh start states with mpe2's distribution: goal, key, agents in [-1, 1]^2, landmarks in [-r, r]^2."""
-        spec, g = self.spec, self.generator
+        """Fresh start states with mpe2's distribution: goal, key, agents in [-1, 1]^2, landmarks in [-r, r]^2;
+        with several streams, each draws its block of n / streams worlds."""
+        if len(self.generators) == 1:
+            return self._start_state(*self._draw(n, self.generators[0]))
+        blocks = [self._draw(n // len(self.generators), g) for g in self.generators]
+        agent_pos, landmark_pos, goal, key = (torch.cat(parts, -1) for parts in zip(*blocks, strict=True))
+        return self._start_state(agent_pos, landmark_pos, goal, key)
+
+    def _draw(self, n: int, g: torch.Generator) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+        spec = self.spec
         kw: dict[str, Any] = {"dtype": self.dtype, "device": self.device}
         index: dict[str, Any] = {"dtype": torch.int64, "device": self.device}
         goal = (torch.randint(spec.num_landmarks, (n,), generator=g, **index) if spec.has_goal
@@ -114,7 +134,7 @@ class BatchedEnv:
                else torch.full((n,), -1, **index))
         agent_pos = torch.rand((spec.num_agents, 2, n), generator=g, **kw) * 2 - 1
         landmark_pos = (torch.rand((spec.num_landmarks, 2, n), generator=g, **kw) * 2 - 1) * spec.landmark_range
-        return self._start_state(agent_pos, landmark_pos, goal, key)
+        return agent_pos, landmark_pos, goal, key
 
     def state_from_configs(self, configs: ConfigSet) -> WorldState:
         from arena.configs import ConfigSet
@@ -223,7 +243,8 @@ class BatchedEnv:
 
 
 def make(scenario: str, num_envs: int = 1, profile: str | Profile = "mpe2", dtype: torch.dtype = torch.float32,
-         device: str | torch.device = "cpu", seed: int | None = None, compile: bool = False) -> BatchedEnv:
+         device: str | torch.device = "cpu", seed: int | Sequence[int] | None = None,
+         compile: bool = False) -> BatchedEnv:
     """A batched env of a scenario (canonical name or mpe2 id); see `BatchedEnv`."""
     return BatchedEnv(scenario, num_envs, profile=profile, dtype=dtype, device=device, seed=seed, compile=compile)
 
