@@ -36,6 +36,41 @@ def session(path) -> onnxruntime.InferenceSession:
     return onnxruntime.InferenceSession(str(path), providers=["CPUExecutionProvider"])
 
 
+UNIT = 2.0**-24  # float32's unit roundoff: a correctly rounded operation is off by at most this part of its result
+
+
+def rounding_bound(layers: list[tuple[torch.Tensor, torch.Tensor]], obs: torch.Tensor) -> torch.Tensor:
+    """How far any float32 evaluation of the MLP `layers` ((in, out) weights) can be from its exact output on
+    `obs`, per element, to first order in UNIT and whatever order the kernel sums in. A layer's output is a sum of
+    n = fan-in + 1 terms (the bias one), which float32 gets within gamma_n (|x| |W| + |b|), gamma_n = n u / (1 - n u)
+    (Higham, Accuracy and Stability of Numerical Algorithms, 3.1); an input off by d moves it by |W|^T d more, and
+    a ReLU passes the error on except from a unit that is off either way (z < -d)."""
+    h = obs.double()
+    bound = torch.zeros_like(h)
+    for layer, (weight, bias) in enumerate(layers):
+        w, b = weight.double(), bias.double()
+        n = w.shape[0] + 1
+        z = h @ w + b
+        bound = bound @ w.abs() + n * UNIT / (1 - n * UNIT) * (h.abs() @ w.abs() + b.abs())
+        if layer < len(layers) - 1:
+            bound = torch.where(z < -bound, 0.0, bound)
+            h = z.clamp(min=0)
+    return bound
+
+
+def softmax_bound(p: torch.Tensor, logit_bound: torch.Tensor) -> torch.Tensor:
+    """How far two float32 softmaxes can be apart, per element, where one's logits are within `logit_bound` of the
+    other's and p is one of them: log-sum-exp moves by at most the largest logit change, so log p_i by twice it;
+    and each side's own rounding (subtraction, exp of 1 ulp, a sum of A terms, a division) is (A + 6) u of p."""
+    return p * torch.expm1(2 * logit_bound.amax(-1, keepdim=True)) + 2 * (p.shape[-1] + 6) * UNIT
+
+
+def assert_within(got: torch.Tensor, want: torch.Tensor, bound: torch.Tensor, what: str) -> None:
+    excess = (got.double() - want.double()).abs() - bound
+    assert (excess <= 0).all(), (f"{what}: {int((excess > 0).sum())} of {excess.numel()} elements beyond the float32 "
+                                 f"rounding bound, the worst by {excess.max().item():.3g}")
+
+
 def test_an_exported_zoo_team_runs_in_onnxruntime_as_it_runs_here(tmp_path) -> None:
     files = export_onnx(ZOO_TEAM, tmp_path)
     layout = json.loads((tmp_path / "layout.json").read_text())
@@ -52,9 +87,16 @@ def test_an_exported_zoo_team_runs_in_onnxruntime_as_it_runs_here(tmp_path) -> N
             assert entry["input"]["shape"] == ["batch", checkpoint.agents[k].obs_dim]
             (theirs,) = session(tmp_path / entry["file"]).run(None, {"obs": obs[entry["name"]].numpy()})
             theirs = torch.from_numpy(theirs)
-            torch.testing.assert_close(theirs, ours[k], rtol=1e-6, atol=1e-6)
-            torch.testing.assert_close(softmax(theirs), softmax(ours[k]), rtol=0, atol=1e-6)
-            torch.testing.assert_close(softmax(theirs + noise[t, k]), softmax(ours[k] + noise[t, k]), rtol=0, atol=1e-6)
+            # onnxruntime and torch pick their float32 matrix kernels per CPU: bit for bit on some machines, not
+            # on others. Each is within the rounding bound of the exact logits, so they are within twice it (other
+            # summation orders, simulated, came within 2.4% of it; a dropped bias or a transposed weight is 2 to 25
+            # off, float16-rounded weights 0.03)
+            bound = 2 * rounding_bound(checkpoint.layers(entry["name"]), obs[entry["name"]])
+            assert_within(theirs, ours[k], bound, "logits")
+            assert_within(softmax(theirs), softmax(ours[k]), softmax_bound(softmax(ours[k]), bound), "softmax")
+            noisy = bound + 2 * UNIT * (ours[k] + noise[t, k]).abs()  # adding the noise rounds on each side
+            acted = softmax(ours[k] + noise[t, k])
+            assert_within(softmax(theirs + noise[t, k]), acted, softmax_bound(acted, noisy), "actions")
         obs = env.step(softmax(ours + noise[t]).transpose(0, 1)).obs
 
 
@@ -107,9 +149,15 @@ def test_an_imported_mlp_plays_as_the_torch_modules_it_came_from(outside, tmp_pa
     assert converted.meta["imported"]["agent_0"]["source_sha256"] == kept.meta["import"]["models"][1]["sha256"]
     obs = {a: torch.randn(50, d) for a, d in zip(KEEP_AWAY.agents, KEEP_AWAY.obs_dims, strict=True)}
     reference = TorchTeam(modules).logits(obs)
-    for checkpoint in (converted, kept):
-        torch.testing.assert_close(team_policy(checkpoint, "all").logits(obs), reference, rtol=1e-5, atol=1e-5)
-    # a whole cell: the converted normal team against the onnxruntime adversary, as the modules play it
+    for checkpoint in (converted, kept):  # stacked baddbmm, onnxruntime, torch's Linear: three kernels per CPU
+        logits = team_policy(checkpoint, "all").logits(obs)
+        for k, agent in enumerate(KEEP_AWAY.agents):
+            layers = [(m.weight.T, m.bias) for m in modules[agent] if isinstance(m, torch.nn.Linear)]
+            with torch.no_grad():
+                assert_within(logits[k], reference[k], 2 * rounding_bound(layers, obs[agent]), agent)
+    # a whole cell: the converted normal team against the onnxruntime adversary, as the modules play it. Logits
+    # that round differently (simulated: every logit nudged by up to 16 float32 ulps, three draws) moved these
+    # returns, of size up to 55, by under 6e-6
     got = returns(team_policy(converted, "normal"), team_policy(kept, "adversary"))
     want = returns(TorchTeam({"agent_0": modules["agent_0"]}), TorchTeam({"adversary_0": modules["adversary_0"]}))
     for ours, theirs in zip(got, want, strict=True):
@@ -130,13 +178,16 @@ def test_models_that_act_directly_are_taken_as_they_are(tmp_path) -> None:
     normal, adversary = team_policy(acting, "normal"), team_policy(acting, "adversary")
     sampled = returns(normal, adversary)
     deterministic = returns(normal, adversary, EvaluationSettings(count=64, deterministic=True))
-    np.testing.assert_array_equal(sampled[0], deterministic[0])
-    # and as mpe2's own env plays them, one configuration at a time
+    np.testing.assert_array_equal(sampled[0], deterministic[0])  # the same code on the same batch: bit for bit
+    # and as mpe2's own env plays them, one configuration at a time: mpe2's float64 physics against the float32
+    # engine, 25 steps, here within 6e-6 (tests/test_reference_evaluation.py measures this gap)
     slow = reference_evaluate("keep-away", normal, adversary, 3)
     np.testing.assert_allclose(slow.normal, sampled[0][:3], rtol=1e-4, atol=1e-4)
     np.testing.assert_allclose(slow.adversary, sampled[1][:3], rtol=1e-4, atol=1e-4)
     obs = {a: torch.randn(3, d) for a, d in zip(KEEP_AWAY.agents, KEEP_AWAY.obs_dims, strict=True)}
     (direct,) = session(files["agent_0"]).run(None, {"obs": obs["agent_0"].numpy()})
+    # one model, one onnxruntime, one batch on one machine: equal bit for bit; float32's default tolerance only
+    # leaves onnxruntime room to pick another kernel for another session
     torch.testing.assert_close(normal.act(obs)["agent_0"], torch.from_numpy(direct))
 
 
@@ -178,6 +229,7 @@ def test_a_side_model_plays_its_agents_with_one_call(tmp_path) -> None:
     obs = {a: torch.randn(6, d) for a, d in zip(spec.agents, spec.obs_dims, strict=True)}
     stacked = torch.stack([obs[a] for a in spec.normal_team], 1).numpy()
     (want,) = session(files["normal"]).run(None, {"obs": stacked})
+    # the same model and inputs through onnxruntime on both sides (see above)
     torch.testing.assert_close(team.logits(obs), torch.from_numpy(want).transpose(0, 1))
 
 
