@@ -27,10 +27,14 @@ def test_rollout_matches_mpe2(name: str, kind: str) -> None:
     ref_obs, ref_rewards, ref_public = rollout(mpe2_env(name), configs, actions)
     env = make(name, NUM_CONFIGS, dtype=torch.float64)
     obs, rewards = engine_rollout(env, configs, actions)
+    # float64 torch against float64 numpy: measured within 3.4e-10 (predator-prey), where every action moved by
+    # a few float64 ulps, as another CPU's kernels would round, moves a rollout by under 1e-12; so 1e-6 holds on
+    # any CPU, and still fails a damping of 0.2500001 for 0.25
     for k, agent in enumerate(spec.agents):
         np.testing.assert_allclose(obs[k], ref_obs[k], rtol=0, atol=1e-6, err_msg=f"{name} {agent} observations")
-        # what mpe2 hands out is the float32 rounding of the same numbers
-        np.testing.assert_allclose(obs[k].astype(np.float32), ref_public[k], rtol=0, atol=1e-6)
+        # what mpe2 hands out is the float32 rounding of the same numbers: one float32 ulp apart at most
+        np.testing.assert_allclose(obs[k].astype(np.float32), ref_public[k], rtol=np.finfo(np.float32).eps,
+                                   atol=1e-6)
     np.testing.assert_allclose(rewards, ref_rewards, rtol=0, atol=1e-6, err_msg=f"{name} rewards")
 
 
@@ -62,6 +66,8 @@ def test_float32_tracks_float64(name: str) -> None:
     actions = make_actions("uniform", NUM_CONFIGS, STEPS, spec.num_agents, spec.act_dim)
     obs64, rewards64 = engine_rollout(make(name, NUM_CONFIGS, dtype=torch.float64), configs, actions)
     obs32, rewards32 = engine_rollout(make(name, NUM_CONFIGS, dtype=torch.float32), configs, actions)
+    # float32 rounding over 25 steps, which another CPU's kernels change: measured up to 2.1e-5 (predator-prey),
+    # and up to 5.1e-5 with every action moved by one float32 ulp to simulate other kernels: 20x below 1e-3
     for a, b in zip(obs32, obs64, strict=True):
         np.testing.assert_allclose(a, b, rtol=0, atol=1e-3)
     np.testing.assert_allclose(rewards32, rewards64, rtol=0, atol=1e-3)
@@ -76,6 +82,8 @@ def test_compiled_step_equals_eager(name: str) -> None:
     eager_obs, eager_rewards = engine_rollout(make(name, n, dtype=torch.float64), configs, actions)
     compiled_obs, compiled_rewards = engine_rollout(make(name, n, dtype=torch.float64, compile=True), configs,
                                                     actions)
+    # generated code rounds differently from eager (its own fusions and vector widths per CPU), by ulps of float64
+    # that 25 steps grow to 9e-16 here; 1e-9 leaves any CPU's rounding a wide margin
     for a, b in zip(compiled_obs, eager_obs, strict=True):
         np.testing.assert_allclose(a, b, rtol=0, atol=1e-9)
     np.testing.assert_allclose(compiled_rewards, eager_rewards, rtol=0, atol=1e-9)

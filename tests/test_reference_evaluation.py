@@ -16,6 +16,8 @@ from tournaments.reference import reference_evaluate
 
 COUNT = 20  # sampled float64, the main comparison
 SHORT = 10  # deterministic and float32: the reference costs about 40 ms per configuration
+# float64 on both sides: another CPU's kernels change only the last bits of each operation (~1e-16), which 25
+# steps grow to 3e-13 here (tests/test_exactness.py: 3e-10 for the physics alone); 1e-6 is far above both
 FLOAT64_ATOL = 1e-6
 # float32 engine (physics, rewards, policies) against mpe2's float64 physics with float32 policies. Measured on
 # these checkpoints over the first 100 configurations, sampled and deterministic: at most 3.2e-5 (predator-prey;
@@ -23,7 +25,9 @@ FLOAT64_ATOL = 1e-6
 # of contacts. The tail is wider over the whole set (1.9e-4 on keep-away's 2500 configurations; float32 against
 # float64 evaluation under 5e-4 on all 2500 of every scenario for three pairs of checkpoints, no catch flipped),
 # so 1e-4 holds for the first configurations tested here with a 3x margin, not for any configuration. It is
-# still far below what another noise stream changes (over 0.1, checked below).
+# still far below what another noise stream changes (over 0.1, checked below). Another CPU's float32 kernels
+# round the policies and the engine differently: simulated by nudging every logit by up to 16 float32 ulps, the
+# gap on these first 10 configurations stayed under 1.2e-5 (9.6e-6 unnudged).
 FLOAT32_ATOL = 1e-4
 
 
