@@ -48,6 +48,8 @@ def test_torchrl_seeded_episode_is_mpe2s() -> None:
         for group in ours.group_map:
             a[group, "action"] = b[group, "action"] = actions[group, "action"]
         a, b = ours.step(a)["next"], theirs.step(b)["next"]
+        # float64 physics on both sides handed out as float32 (tests/test_pettingzoo.py): a float32 ulp apart at
+        # most, equal here; 1e-5 and 1e-4 are loose, and far below what one step's physics changes
         torch.testing.assert_close(a["state"], b["state"], rtol=0, atol=1e-5)
         for group in ours.group_map:
             torch.testing.assert_close(a[group, "reward"], b[group, "reward"], rtol=0, atol=1e-4)

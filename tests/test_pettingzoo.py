@@ -30,6 +30,9 @@ def test_view_follows_mpe2(name: str) -> None:
     rng = np.random.default_rng(0)
     obs, _ = view.reset(options={"configs": configs[42]})
     expected = impose(reference, configs, 42)
+    # both sides are float64 physics (within 1e-9 of each other on any CPU, tests/test_exactness.py) handed out
+    # as float32, whose rounding may then differ by one float32 ulp: under atol 1e-6 + rtol 1e-7 |x| for |x| < 64.
+    # Rewards are float64 numbers, equal to about 1e-11 (ibid.), so abs=1e-5 holds on any CPU with room to spare
     for _ in range(25):
         for agent in view.possible_agents:
             assert obs[agent].dtype == np.float32
@@ -68,7 +71,7 @@ def test_state_follows_mpe2(name: str) -> None:
     for seed in (0, 7, 2024):
         view.reset(seed=seed)
         reference.reset(seed=seed)
-        np.testing.assert_array_equal(view.state(), reference.state())
+        np.testing.assert_array_equal(view.state(), reference.state())  # a reset's: exact (see below)
         while reference.agents:
             actions = {agent: rng.uniform(0, 1, view.action_space(agent).shape).astype(np.float32)
                        for agent in view.agents}
@@ -76,14 +79,15 @@ def test_state_follows_mpe2(name: str) -> None:
             reference.step(actions)
             state = view.state()
             assert state.dtype == np.float32 and state.shape == expected_space.shape
-            np.testing.assert_allclose(state, reference.state(), atol=1e-6)
+            np.testing.assert_allclose(state, reference.state(), atol=1e-6)  # one float32 ulp (test above)
 
 
 @pytest.mark.parametrize("name", NAMES)
 def test_seeded_reset_is_mpe2s_world(name: str) -> None:
     """reset(seed=s) draws mpe2's world for s, and unseeded resets after it continue mpe2's stream."""
     view, reference = to_pettingzoo(name), mpe2_env(name)
-    for seed in SEEDS:
+    for seed in SEEDS:  # bit for bit: a reset's observations are positions, their differences and constants (no
+        # velocity yet), which IEEE arithmetic rounds the same on every CPU
         obs, _ = view.reset(seed=seed)
         expected, _ = reference.reset(seed=seed)
         for agent in view.possible_agents:
@@ -109,7 +113,7 @@ def test_seeded_episode_follows_mpe2(name: str) -> None:
     rng = np.random.default_rng(2)
     obs, _ = view.reset(seed=123)
     expected, _ = reference.reset(seed=123)
-    while reference.agents:
+    while reference.agents:  # tolerances as in test_view_follows_mpe2
         for agent in view.possible_agents:
             np.testing.assert_allclose(obs[agent], expected[agent], atol=1e-6)
         actions = {agent: rng.uniform(0, 1, view.action_space(agent).shape).astype(np.float32)
