@@ -142,7 +142,7 @@ def test_policy_api(tmp_path) -> None:
     a = normal.act(obs, torch.Generator().manual_seed(4))
     b = normal.act(obs, torch.Generator().manual_seed(4))
     assert all(torch.equal(a[k], b[k]) for k in a) and a["adversary_0"].shape == (7, 5)
-    deterministic = normal.act(obs, deterministic=True)
+    deterministic = normal.act(obs, deterministic=True)  # two softmaxes of the same logits: float32 ulps apart
     torch.testing.assert_close(deterministic["adversary_1"], torch.softmax(normal.logits(obs)[1], -1))
     env.step({**a, **adversary.act(obs)})
 
