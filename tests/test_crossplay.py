@@ -59,6 +59,8 @@ def test_a_configuration_result_does_not_depend_on_how_many_are_asked_for(zoo) -
     members = load_population([zoo / "pp-maddpg-s0", zoo / "pp-m3ddpg-s1"])
     normal, adversary = members[0].team("normal"), members[1].team("adversary")
     full = evaluate("predator-prey", normal, adversary, EvaluationSettings())
+    # bit for bit on one machine: every count is played in the same aligned blocks, the same code on the same
+    # shapes (a batch of another size would round differently, tournaments/evaluation.py)
     for count in (1, 37, 700):
         part = evaluate("predator-prey", normal, adversary, EvaluationSettings(count=count))
         assert np.array_equal(part.normal, full.normal[:count]) and np.array_equal(part.config, np.arange(count))

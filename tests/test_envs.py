@@ -78,7 +78,7 @@ def test_stacked_and_dict_actions_agree() -> None:
     b.reset(configs)
     stacked = a.step(actions)
     as_dict = b.step({agent: actions[:, i] for i, agent in enumerate(b.agents)})
-    for agent in a.agents:
+    for agent in a.agents:  # exact: the same actions reach the same code on the same machine
         torch.testing.assert_close(stacked.obs[agent], as_dict.obs[agent], rtol=0, atol=0)
 
 
@@ -176,5 +176,7 @@ def test_cuda_matches_cpu(name: str) -> None:
         for t in range(25):
             step = env.step(actions[t].to(device))
         results.append({agent: obs.cpu() for agent, obs in step.obs.items()})
+    # float64 on both devices: their kernels round apart by ulps, which 25 steps grow to ~1e-12 (as torch against
+    # mpe2 in tests/test_exactness.py, where an ulp on every action moves a rollout by under 1e-12)
     for agent in spec.agents:
         torch.testing.assert_close(results[1][agent], results[0][agent], rtol=0, atol=1e-9)

@@ -24,6 +24,9 @@ def quadratic_gradient(weights: torch.Tensor):
     return lambda actions: weights[:, None] + CURVATURE * actions
 
 
+# float64 throughout: the perturbation and the formulas written out here round apart by a few float64 ulps of
+# numbers of size 1 (measured 2e-16), on any CPU; 1e-12 allows that, not a wrong step. A zero rate adds an exact
+# zero, so those comparisons are exact.
 def setup(seed: int = 0):
     g = torch.Generator().manual_seed(seed)
     actions = torch.rand(K, B, N, A, generator=g, dtype=torch.float64)

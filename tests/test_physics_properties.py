@@ -56,6 +56,8 @@ def test_one_step_from_any_state(name: str, data: st.DataObject) -> None:
         landmark_pos=torch.tensor(landmark_pos)[..., None],
     )
     step = env.step(torch.tensor(actions)[None])
+    # one float64 step: torch and numpy round apart by float64 ulps (measured at most 4e-13, deep contacts
+    # included), whatever the CPU's kernels; 1e-9 is 2000x that
     for k, agent in enumerate(spec.agents):
         expected = reference.unwrapped.scenario.observation(world.agents[k], world)
         np.testing.assert_allclose(step.obs[agent][0].numpy(), expected, rtol=0, atol=1e-9)

@@ -38,9 +38,10 @@ def test_a_replay_is_the_crossplays_episode(teams, deterministic: bool) -> None:
     settings = EvaluationSettings(count=50, deterministic=deterministic)
     match = record(normal, adversary, 37, settings)
     played = evaluate("keep-away", normal.team("normal"), adversary.team("adversary"), settings)
-    assert len(match.states) == 26 and match.normal_return[0] == 0.0
+    assert len(match.states) == 26 and match.normal_return[0] == 0.0  # the same evaluation, so bit for bit
     assert match.normal_return[-1] == played.normal[37] and match.adversary_return[-1] == played.adversary[37]
     start = load("keep-away")[37]
+    # the float32 engine's copy of float64 positions in [-1, 1]: within half a float32 ulp (6e-8)
     np.testing.assert_allclose(match.states[0].agent_pos[..., 0].numpy(), start.agent_pos[0], atol=1e-6)
     assert not torch.equal(match.states[0].agent_pos, match.states[-1].agent_pos)
 
