@@ -4,9 +4,9 @@ episodes, reported by `arena report`'s library function.
 
     python benchmarks/report_speed.py [--runs 10] [--configs 2500]
 
-Prints the time to write the episodes (Parquet), the report's wall time and the process's peak resident
-memory (ru_maxrss, which includes the synthetic data). The issue's goal: at most 3 minutes and 4 GB on a
-2-core machine.
+Prints the time to write the episodes (Parquet), then the report's wall time and peak resident memory
+(ru_maxrss) measured in a fresh process that only reads the run and reports it, as `arena report` does. The
+issue's goal: at most 3 minutes and 4 GB on a 2-core machine.
 """
 
 from __future__ import annotations
@@ -14,6 +14,8 @@ from __future__ import annotations
 import argparse
 import json
 import resource
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -57,16 +59,25 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=10, help="runs per algorithm and scenario")
     parser.add_argument("--configs", type=int, default=2500)
+    parser.add_argument("--report", nargs=2, type=Path, metavar=("RUN", "OUT"), help=argparse.SUPPRESS)
     args = parser.parse_args()
+    if args.report:
+        return report_only(*args.report)
     with tempfile.TemporaryDirectory() as scratch:
         run = Path(scratch) / "crossplay"
         started = time.perf_counter()
         rows = synthetic_run(run, args.runs, args.configs)
         print(f"episodes: {rows:,} rows written in {time.perf_counter() - started:.1f} s "
               f"({(run / 'episodes.parquet').stat().st_size / 1e6:.0f} MB Parquet)")
-        started = time.perf_counter()
-        files = write_report([run], Path(scratch) / "report")
-        elapsed = time.perf_counter() - started
+        report = subprocess.run([sys.executable, __file__, "--report", str(run), str(Path(scratch) / "report")],
+                                capture_output=True, text=True, check=True)
+        print(report.stdout.strip())
+
+
+def report_only(run: Path, out: Path) -> None:
+    started = time.perf_counter()
+    files = write_report([run], out)
+    elapsed = time.perf_counter() - started
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6  # kB -> GB on Linux
     print(f"report: {len(files)} files in {elapsed:.1f} s; peak resident memory {peak:.2f} GB")
 

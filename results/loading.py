@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any
 
 import pandas as pd
+import pyarrow.parquet as pq
 
 from arena.files import relative_path, write_csv
 from tournaments.population import label_path
@@ -36,6 +37,8 @@ REQUIRED = {
             "initial_normal_reward", "final_normal_reward", "gap"],
     TRAINING_CURVE: ["episodes", "reward_normal_team", "reward_adversary_team"],
 }
+LABELS = ["env", "normal_checkpoint", "normal_algo", "adversary_checkpoint", "adversary_algo", "normal_sha256",
+          "adversary_sha256"]
 SKIPPED = {"report", "disruptors", "intermediate", "cache"}
 
 
@@ -56,7 +59,10 @@ class Results:
 def read_csv(path: Path) -> pd.DataFrame:
     """A result table (CSV, or Parquet for the episodes), its required columns checked."""
     try:
-        frame = pd.read_parquet(path) if path.suffix == ".parquet" else pd.read_csv(path)
+        if path.suffix == ".parquet":  # labels as categories: 9 million rows of them fit in a few MB
+            frame = pd.read_parquet(path, read_dictionary=[c for c in LABELS if c in pq.read_schema(path).names])
+        else:
+            frame = pd.read_csv(path)
     except (OSError, ValueError, pd.errors.ParserError) as error:
         kind = "Parquet" if path.suffix == ".parquet" else "CSV"
         raise ReportError(f"{path}: not a readable {kind} file ({error})") from None
@@ -187,9 +193,12 @@ def load_results(paths: list[Path], allow_mixed: bool = False) -> Results:
     if len(crossplay_settings) > 1:
         raise ReportError(f"the cross-play runs were evaluated with different settings ({', '.join(COMPARABLE)}); "
                           "report them separately")
-    if episodes:
-        results.episodes = pd.concat(episodes, ignore_index=True).drop_duplicates(
-            ["env", "normal_sha256", "adversary_sha256", "config"], ignore_index=True)
+    if len(episodes) == 1:
+        results.episodes = episodes[0]
+    elif episodes:  # categories differ between runs: combined as strings, then made categories again
+        combined = pd.concat([e.astype({c: str for c in LABELS}) for e in episodes], ignore_index=True)
+        results.episodes = combined.drop_duplicates(["env", "normal_sha256", "adversary_sha256", "config"],
+                                                    ignore_index=True).astype(dict.fromkeys(LABELS, "category"))
     if curves:
         results.curves = pd.concat(curves, ignore_index=True).drop_duplicates(
             ["env", "victim_sha256", "disruptor_seed", "episode"], ignore_index=True)

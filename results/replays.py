@@ -159,7 +159,8 @@ def replay(normal: str | Path, adversary: str | Path, config: int, settings: Eva
 def typical_match(episodes: pd.DataFrame, normal_algo: str, adversary_algo: str) -> pd.Series:
     """The episode of a cell whose normal return is nearest the cell's mean (ties: the first in order)."""
     cell = episodes[(episodes.normal_algo == normal_algo) & (episodes.adversary_algo == adversary_algo)]
-    cell = cell.sort_values(["normal_checkpoint", "adversary_checkpoint", "config"])
+    labels = {"normal_checkpoint": str, "adversary_checkpoint": str}  # in label order, whatever the dtype
+    cell = cell.astype(labels).sort_values(["normal_checkpoint", "adversary_checkpoint", "config"])
     return cell.loc[(cell.normal_reward - cell.normal_reward.mean()).abs().idxmin()]
 
 
@@ -169,8 +170,8 @@ def best_and_worst(episodes: pd.DataFrame, settings: EvaluationSettings, out: Pa
     no longer where the cross-play found it is a PopulationError naming it."""
     written = []
     trained = episodes[~episodes.normal_algo.isin(BASELINES) & ~episodes.adversary_algo.isin(BASELINES)]
-    for env, games in trained.groupby("env"):
-        means = games.groupby(["normal_algo", "adversary_algo"])["normal_reward"].mean()
+    for env, games in trained.groupby("env", observed=True):
+        means = games.groupby(["normal_algo", "adversary_algo"], observed=True)["normal_reward"].mean()
         rows = []
         for title, (normal, adversary) in (("Best cell", means.idxmax()), ("Worst cell", means.idxmin())):
             episode = typical_match(games, normal, adversary)

@@ -142,8 +142,9 @@ def crossplay_section(report: Report, episodes: pd.DataFrame, scenarios: Mapping
                      tables.display(duel, {"probability": "P(X > Y) [95% CI]"},
                                     ["x_seeds", "y_seeds", "adversaries", "configs"]), duel,
                      "Against the same adversary checkpoint on the same configuration; 0.5 means no difference.")
-    per_checkpoint = (episodes.groupby(["env", "normal_checkpoint", "normal_algo", "adversary_checkpoint",
-                                        "adversary_algo"], as_index=False)["normal_reward"].mean())
+    keys = ["env", "normal_checkpoint", "normal_algo", "adversary_checkpoint", "adversary_algo"]
+    per_checkpoint = (episodes.groupby(keys, as_index=False, observed=True)["normal_reward"].mean()
+                      .astype(dict.fromkeys(keys, str)))
     for env in scenario_order(per_checkpoint["env"].unique()):
         report.figure(figures.heatmap(per_checkpoint, env, report.out / f"heatmap_{env}"),
                       f"Cross-play heat map: {scenario_label(env)}",

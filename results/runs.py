@@ -30,10 +30,12 @@ class ScenarioRuns:
         if pairs not in PAIRS:
             raise ValueError(f"unknown pairs {pairs!r}; choose from {', '.join(PAIRS)}")
         self.pairs = pairs
-        codes, shas = pd.factorize(pd.concat([games["normal_sha256"], games["adversary_sha256"]],
-                                             ignore_index=True), sort=True)
+        # each role's codes, then one index over the runs of both roles (no copy of the label columns)
+        found = [pd.factorize(games[f"{side}_sha256"]) for side in ("normal", "adversary")]
+        shas = np.array(sorted({str(sha) for _, uniques in found for sha in uniques}))
         self.runs = {str(sha): i for i, sha in enumerate(shas)}
-        normal_code, adversary_code = codes[:len(games)], codes[len(games):]
+        normal_code, adversary_code = (np.searchsorted(shas, np.asarray(uniques).astype(str))[codes]
+                                       for codes, uniques in found)
         config_code, configs = pd.factorize(games["config"], sort=True)
         self.configs = np.asarray(configs)
         self.normal: dict[str, np.ndarray] = {}  # per label column: each run's normal team's label ('' if none)
@@ -44,7 +46,7 @@ class ScenarioRuns:
             for column in ("algo", "checkpoint"):
                 label = np.full(len(shas), "", dtype=object)
                 if f"{side}_{column}" in games:
-                    label[first.index] = games[f"{side}_{column}"].to_numpy()[first.to_numpy()].astype(str)
+                    label[first.index] = games[f"{side}_{column}"].iloc[first.to_numpy()].astype(str).to_numpy()
                 labels[column] = label
         algos = [sorted({a for a in (self.normal["algo"][r], self.adversary["algo"][r]) if a})
                  for r in range(len(shas))]
@@ -100,7 +102,7 @@ class ScenarioRuns:
 
 def by_scenario(episodes: pd.DataFrame, pairs: str = "cross-run") -> dict[str, ScenarioRuns]:
     """Every scenario's runs, built once for all the tables and claims of a report."""
-    return {str(env): ScenarioRuns(frame, pairs) for env, frame in episodes.groupby("env", sort=True)}
+    return {str(env): ScenarioRuns(frame, pairs) for env, frame in episodes.groupby("env", sort=True, observed=True)}
 
 
 def victim_cells(runs: pd.DataFrame, value: str) -> tuple[dict[str, Cell], RunDesign]:

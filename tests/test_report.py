@@ -129,3 +129,33 @@ def test_runs_of_other_code_or_configuration_sets_are_not_mixed_unless_asked(tmp
     (other_scenario / "run.json").write_text(json.dumps({**json.loads((other_scenario / "run.json").read_text()),
                                                          "configuration_sets": {"predator-prey": "xyz"}}))
     assert load_results([same[0], other_scenario]).mixed == []  # sets of different scenarios do not clash
+
+
+@pytest.mark.parametrize(("flag", "value", "message"), [("--margin", "-0.1", "positive fraction"),
+                                                         ("--margin", "nan", "positive fraction"),
+                                                         ("--pairs", "some", "unknown --pairs")])
+def test_bad_report_settings_are_one_line_errors(flag: str, value: str, message: str, tmp_path) -> None:
+    run = crossplay_run(tmp_path / "x")
+    done = CliRunner().invoke(app, ["report", str(run), "--out", str(tmp_path / "report"), flag, value])
+    assert done.exit_code == 1 and done.stderr.count("\n") == 1 and message in done.stderr
+    assert not (tmp_path / "report").exists()
+
+
+def test_the_report_records_its_settings_and_margins(tmp_path) -> None:
+    """The margin is a fraction of the trained-versus-random gap; it and the pairs rule land in run.json and
+    REPORT.md."""
+    effects = {**PAPER, **{(env, a, b): -20.0 for env in ("keep-away", "predator-prey")
+                           for a, b in (("random", "maddpg"), ("random", "m3ddpg"), ("maddpg", "random"),
+                                        ("m3ddpg", "random"), ("random", "random"))}}
+    run = tmp_path / "x"
+    run.mkdir()
+    synthetic_episodes(effects, noise=1.0).to_csv(run / "episodes.csv", index=False)
+    (run / "run.json").write_text(json.dumps({"command": ["arena", "crossplay"], "settings": {}}))
+    done = CliRunner().invoke(app, ["report", str(run), "--out", str(tmp_path / "report"), "--margin", "0.2"])
+    assert done.exit_code == 0, done.stderr
+    recorded = json.loads((tmp_path / "report" / "run.json").read_text())
+    assert recorded["settings"] == {"margin": 0.2, "pairs": "cross-run"}
+    trained = {"keep-away": (-5 - 6 - 7 - 9) / 4, "predator-prey": (10 + 30 + 5 + 20) / 4}
+    for env, mean in trained.items():  # cross-run means of synthetic teams that play exactly their effects
+        assert recorded["margins"][env] == pytest.approx(0.2 * abs(mean + 20.0), abs=0.1)
+    assert "0.2 x the scenario's trained-versus-random gap" in (tmp_path / "report" / "REPORT.md").read_text()
