@@ -60,7 +60,9 @@ def read_csv(path: Path) -> pd.DataFrame:
     """A result table (CSV, or Parquet for the episodes), its required columns checked."""
     try:
         if path.suffix == ".parquet":  # labels as categories: 9 million rows of them fit in a few MB
-            frame = pd.read_parquet(path, read_dictionary=[c for c in LABELS if c in pq.read_schema(path).names])
+            names = pq.read_schema(path).names
+            frame = pq.read_table(path, read_dictionary=[c for c in LABELS if c in names], memory_map=True).to_pandas(
+                self_destruct=True, split_blocks=True)
         else:
             frame = pd.read_csv(path)
     except (OSError, ValueError, pd.errors.ParserError) as error:

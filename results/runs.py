@@ -56,7 +56,7 @@ class ScenarioRuns:
         self.design = RunDesign(np.array([names.index("+".join(a)) for a in algos]), len(self.configs), fixed)
         self.values = np.full((len(shas), len(shas), len(self.configs)), np.nan)
         flat = (normal_code.astype(np.int64) * len(shas) + adversary_code) * len(self.configs) + config_code
-        if len(np.unique(flat)) != len(flat):
+        if len(flat) and np.bincount(flat, minlength=self.values.size).max() > 1:
             raise ValueError("duplicate results for the same normal team, adversary and configuration")
         self.values.reshape(-1)[flat] = games["normal_reward"].to_numpy(dtype=np.float64)
 
