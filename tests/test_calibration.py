@@ -17,7 +17,8 @@ left out as the report leaves them out. Settings:
 Under the null (no algorithm effect) every difference is zero, every cell mean is the grand mean (0) and
 P(X > Y) is 0.5. A comparison decides ("holds" or "fails") at most 5% of the time, and 95% intervals cover the
 truth at least 95% of the time at 3 runs and 93-97% at 5 and 10, each within Monte-Carlo error (three standard
-errors of the simulated rate).
+errors of the simulated rate; at 300 simulations that is 3.8 points for one interval, so the upper bound is
+also checked on the coverage pooled over the five Figure-2 differences, 1.7 points).
 """
 
 from __future__ import annotations
@@ -129,10 +130,15 @@ def test_crossplay_intervals_and_verdicts_hold_their_level(name: str, n: int) ->
                (("MA", "MA"), ("MA", "M3")), (("M3", "M3"), ("MA", "M3"))]
     differences = {f"{first} - {second}": run_differences(cells[first], cells[second], design)
                    for first, second in figure2}
+    coverages = []
     for what, estimates in differences.items():
         decided, coverage = rates(estimates, 0.0)
         assert decided <= 0.05 + MC, f"{name}, {n} runs, {what}: decided {decided}"
         check_coverage(coverage, n, f"{name}, {n} runs, {what}")
+        coverages.append(coverage)
+    if n > 3:  # pooled over the five differences the Monte-Carlo error is small enough to see an upper bound
+        pooled = 3 * np.sqrt(0.05 * 0.95 / (len(coverages) * SIMULATIONS))
+        assert 0.93 - pooled <= np.mean(coverages) <= 0.97 + pooled, f"{name}, {n} runs: {np.mean(coverages)}"
     for key in (("MA", "MA"), ("M3", "MA")):
         check_coverage(rates(run_means(cells[key], design), 0.0)[1], n, f"{name}, {n} runs, cell {key}")
     # a finding (three comparisons) holds or fails at most 5% of the time
