@@ -40,8 +40,8 @@ from arena.profiles import get_profile, profile_setting
 from arena.scenarios import get
 from arena.settings import setting
 
-__all__ = ["BatchError", "Diverged", "Progress", "Runs", "TrainConfig", "saved_episodes", "train", "train_runs",
-           "train_seeds", "untrained_checkpoint"]
+__all__ = ["BatchError", "Diverged", "Progress", "Runs", "TrainConfig", "batch_problem", "saved_episodes", "train",
+           "train_runs", "train_seeds", "untrained_checkpoint"]
 
 STATE = "training_state.safetensors"
 STATE_META = "training_state.json"

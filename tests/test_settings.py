@@ -27,7 +27,8 @@ def command_options(name: str) -> dict[str, object]:
 @pytest.mark.parametrize(("command", "groups"), [
     ("train", [Fields(TrainConfig, exclude=("scenario", "normal_algo", "adversary_algo", "hp")),
                Fields(Hyperparameters)]),
-    ("crossplay", [Fields(EvaluationSettings, exclude=("dtype",), rename={"count": "configs"}), Fields(Execution)]),
+    ("crossplay", [Fields(EvaluationSettings, exclude=("dtype",), rename={"count": "configs"}),
+                   Fields(Execution, exclude=("batch",))]),
     ("disrupt", [Fields(DisruptSettings, exclude=("hp",)), Fields(Execution),
                  Fields(Hyperparameters, only=("lr_actor", "lr_critic", "batch_size", "buffer_size",
                                                "learning_starts"))]),

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import json
+import shlex
 import shutil
 from dataclasses import replace
 from pathlib import Path
@@ -162,6 +163,25 @@ def test_a_small_build_end_to_end(tmp_path) -> None:
     # a population from the zoo is its members, never the alpha-selection runs
     assert sorted(p.relative_to(zoo).as_posix() for p in default_population(zoo)) == [
         "keep-away/ddpg/seed-0", "keep-away/m3ddpg/seed-0", "keep-away/maddpg/seed-0"]
+
+
+def test_members_trained_as_one_batch_equal_their_manifest_commands(tmp_path) -> None:
+    """Two members of different algorithms train as one batch (they share the batch's wall time), and each one's
+    weights are, to the bit, those its manifest command gives alone (1,100 episodes: 19 update rounds)."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # bit identity is a claim about one thread count
+    try:
+        plan = ZooPlan(scenarios=("keep-away",), algorithms=("maddpg", "ddpg"), seeds=(3,), episodes=1_100)
+        entries = build(plan, Execution(jobs=1, batch=2), tmp_path / "zoo", tmp_path / "work")
+        assert sorted(e.algo for e in entries) == ["ddpg", "maddpg"] and len({e.wall_time_s for e in entries}) == 1
+        for entry in entries:
+            lone = tmp_path / "lone" / entry.algo
+            words = shlex.split(entry.command)
+            result = runner.invoke(app, [*words[1:], "--out", str(lone)])
+            assert result.exit_code == 0, result.output
+            assert sha256_file(lone / "weights.safetensors") == entry.sha256, entry.command
+    finally:
+        torch.set_num_threads(threads)
 
 
 def test_named_populations_zoo_and_random(tmp_path) -> None:

@@ -42,10 +42,14 @@ class Execution:
     cache: Path = setting(DEFAULT_CACHE, "Folder of finished cells and runs, keyed by their content; re-runs "
                                          "skip what is there.")
     force: bool = setting(False, "Recompute everything, ignoring the cache.")
+    batch: int = setting(9, "Training runs (zoo members, disruptors) trained as one batch in a process: one "
+                             "stacked learner and env; each run equals its lone run.")
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "cache", Path(self.cache))
         check_backend(self.backend, self.scheduler, self.n_jobs)
+        if not isinstance(self.batch, int) or self.batch < 1:
+            raise ValueError(f"--batch must be a positive integer, got {self.batch!r}")
 
     @property
     def n_jobs(self) -> int:

@@ -18,8 +18,10 @@ alpha's score is the mean over its selection runs; the highest wins, a tie going
 
 A member trains in the work folder (`runs/zoo/<member path>`), resuming from its training state if it was
 interrupted, and is copied into the zoo (actors, metadata and curve: `agents.model_zoo.add_member`) the moment
-it finishes, so every finished member survives a stop; its training state is then deleted. Members run in
-parallel on the tournaments' backends.
+it finishes, so every finished member survives a stop; its training state is then deleted. Members that can
+share a batch (`agents.training.batch_problem`: same scenario, world, network and batch sizes) train as one, up
+to `Execution.batch` per process (`agents.training.train_runs`); a member's numbers are its lone run's, so its
+manifest command stays the one that reproduces it. Batches run in parallel on the tournaments' backends.
 """
 
 from __future__ import annotations
@@ -38,7 +40,7 @@ from agents.checkpoint import load_checkpoint
 from agents.learner import Hyperparameters
 from agents.model_zoo import ZOO_DIR, Entry, ZooError, add_member, member_dir, read_manifest
 from agents.policy import TeamPolicy
-from agents.training import STATE, STATE_META, TrainConfig, train
+from agents.training import STATE, STATE_META, Diverged, TrainConfig, batch_problem, train_runs
 from arena.configs import SET_SIZE, ConfigSet
 from arena.files import atomic_write_bytes, write_csv
 from arena.scenarios import NAMES
@@ -144,9 +146,37 @@ def second_stage(plan: ZooPlan, chosen: dict[str, float]) -> list[MemberPlan]:
             for seed in plan.seeds]
 
 
-def train_member(config: TrainConfig, work: Path) -> Path:
-    """A worker's job: train (or finish) one member in its work folder."""
-    return train(config, work, resume=(work / STATE_META).exists())
+def batches(members: Sequence[MemberPlan], plan: ZooPlan, size: int) -> list[list[MemberPlan]]:
+    """The members in batches of at most `size` that can train as one, each member joining the first batch, in
+    plan order, that it can share."""
+    groups: list[list[MemberPlan]] = []
+    for member in members:
+        group = next((g for g in groups if len(g) < size and batch_problem(
+            [m.config(plan) for m in (*g, member)], [m.path for m in (*g, member)]) is None), None)
+        if group is None:
+            groups.append([member])
+        else:
+            group.append(member)
+    return groups
+
+
+def finished(config: TrainConfig, work: Path) -> bool:
+    """Whether `work` holds the finished run of `config` (its meta.json is written once, at the end); a run of
+    other settings there is left to training, which refuses it."""
+    try:
+        training = json.loads((work / "meta.json").read_text())["training"]
+    except (OSError, ValueError, KeyError):
+        return False
+    return {key: training.get(key) for key in config.as_dict()} == json.loads(json.dumps(config.as_dict()))
+
+
+def train_members(configs: list[TrainConfig], works: list[Path]) -> tuple[list[Path], str | None]:
+    """A worker's job: train (or finish) a batch of members in their work folders; the folders of those that
+    finished and, if some diverged, why (the others finish all the same)."""
+    try:
+        return train_runs(configs, works, resume=True), None
+    except Diverged as error:
+        return [work for work in works if (work / "meta.json").exists()], str(error)
 
 
 # ---- alpha selection -------------------------------------------------------------------------------------
@@ -231,9 +261,25 @@ class BuildEvent:
 
 def _train_all(members: Sequence[MemberPlan], plan: ZooPlan, work: Path, execution: Execution
                ) -> Iterator[tuple[MemberPlan, Path]]:
-    calls = [(train_member, (m.config(plan), work / m.path)) for m in members]
-    for index, path in run_calls(calls, execution):
-        yield members[index], path
+    """Every member trained (one whose training finished before a stop is taken as it is), yielded as its batch
+    finishes; `Diverged` at the end names the members that diverged."""
+    untrained = []
+    for member in members:
+        if finished(member.config(plan), work / member.path):
+            yield member, work / member.path
+        else:
+            untrained.append(member)
+    groups = batches(untrained, plan, execution.batch)
+    calls = [(train_members, ([m.config(plan) for m in group], [work / m.path for m in group])) for group in groups]
+    diverged = []
+    for index, (paths, why) in run_calls(calls, execution):
+        by_folder = {work / m.path: m for m in groups[index]}
+        for path in paths:
+            yield by_folder[path], path
+        if why is not None:
+            diverged.append(why)
+    if diverged:
+        raise Diverged("; ".join(diverged))
 
 
 def build(plan: ZooPlan, execution: Execution, zoo: Path = ZOO_DIR, work: Path = Path("runs/zoo"),

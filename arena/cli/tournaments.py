@@ -28,7 +28,8 @@ from arena.settings import Fields, options_from, parse_ints
 
 
 @app.command()
-@options_from(settings=Fields(EVALUATION, exclude=("dtype",), rename={"count": "configs"}), execution=EXECUTION)
+@options_from(settings=Fields(EVALUATION, exclude=("dtype",), rename={"count": "configs"}),
+              execution=Fields(EXECUTION, exclude=("batch",)))
 def crossplay(
     envs: EnvsOption = "all",
     population: PopulationOption = None,

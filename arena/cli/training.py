@@ -79,12 +79,16 @@ def zoo_train(zoo: ZooOption, envs: EnvsOption = "all", work: WorkOption = Path(
               plan: dict[str, Any], execution: dict[str, Any]) -> None:
     """Train what the zoo lacks of its plan, skipping finished members and resuming interrupted ones; each
     scenario's M3DDPG alpha is chosen by the plan's rule before its M3DDPG members train."""
+    from agents.training import Diverged
     from arena.display import ZooBars
     from tournaments.scheduling import Execution
     from tournaments.zoo_training import ZooPlan, build
 
     with one_line_errors(), ZooBars() as bars:
-        entries = build(ZooPlan(tuple(scenario_names(envs)), **plan), Execution(**execution), zoo, work, bars)
+        try:
+            entries = build(ZooPlan(tuple(scenario_names(envs)), **plan), Execution(**execution), zoo, work, bars)
+        except Diverged as error:  # the other members of its batch finished and are in the zoo
+            fail(str(error))
     typer.echo(f"{len(entries)} members in {zoo}")
 
 
