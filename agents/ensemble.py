@@ -25,27 +25,44 @@ from torch import Tensor, nn
 NARROW = 16
 
 
-def linear(x: Tensor, weight: Tensor, bias: Tensor) -> Tensor:
+def bmm(a: Tensor, b: Tensor, one_by_one: bool = False) -> Tensor:
+    """torch.bmm, or with `one_by_one` one product per member: a lone run of a single member (a disruptor) gets
+    bmm's batch-of-one kernels, which round differently from the batched ones (a one-row product, for one),
+    so a stack of such runs calls them member by member to equal its lone runs."""
+    if one_by_one and a.shape[0] > 1:
+        return torch.cat([torch.bmm(a[k:k + 1], b[k:k + 1]) for k in range(a.shape[0])])
+    return torch.bmm(a, b)
+
+
+def baddbmm(bias: Tensor, a: Tensor, b: Tensor, one_by_one: bool = False) -> Tensor:
+    """torch.baddbmm, or with `one_by_one` one product per member (see `bmm`); bias (K or 1, rows, columns)."""
+    if one_by_one and a.shape[0] > 1:
+        bias = bias.expand(a.shape[0], *bias.shape[1:])
+        return torch.cat([torch.baddbmm(bias[k:k + 1], a[k:k + 1], b[k:k + 1]) for k in range(a.shape[0])])
+    return torch.baddbmm(bias, a, b)
+
+
+def linear(x: Tensor, weight: Tensor, bias: Tensor, one_by_one: bool = False) -> Tensor:
     """bias + x @ weight for (K, batch, in) inputs, (K, in, out) weights and (K, 1, out) biases."""
     if weight.shape[-1] == 1:  # a single output (a Q value): a product and a sum is faster than a bmm
         return (x * weight.transpose(1, 2)).sum(-1, keepdim=True) + bias
     if weight.shape[-1] < NARROW:
         weight = weight.transpose(1, 2).contiguous().transpose(1, 2)
-    return torch.baddbmm(bias, x, weight)
+    return baddbmm(bias, x, weight, one_by_one)
 
 
-def input_gradient(grad: Tensor, weight: Tensor) -> Tensor:
+def input_gradient(grad: Tensor, weight: Tensor, one_by_one: bool = False) -> Tensor:
     """grad @ weight^T, the gradient of a layer's inputs from the gradient of its outputs."""
     if weight.shape[-1] == 1:  # an outer product: broadcasting is faster than a bmm with one inner column
         return grad * weight.transpose(1, 2)
-    return torch.bmm(grad, weight.transpose(1, 2))
+    return bmm(grad, weight.transpose(1, 2), one_by_one)
 
 
-def weight_gradient(x: Tensor, grad: Tensor) -> Tensor:
+def weight_gradient(x: Tensor, grad: Tensor, one_by_one: bool = False) -> Tensor:
     """x^T @ grad, the gradient of a (K, in, out) weight whose layer saw inputs x and got output gradients grad."""
     if grad.shape[-1] < NARROW:  # (grad^T x)^T: the narrow side as the product's rows is faster on CPU
-        return torch.bmm(grad.transpose(1, 2), x).transpose(1, 2).contiguous()
-    return torch.bmm(x.transpose(1, 2), grad)
+        return bmm(grad.transpose(1, 2), x, one_by_one).transpose(1, 2).contiguous()
+    return bmm(x.transpose(1, 2), grad, one_by_one)
 
 
 def relu_backward(grad: Tensor, output: Tensor) -> Tensor:
@@ -54,7 +71,10 @@ def relu_backward(grad: Tensor, output: Tensor) -> Tensor:
 
 
 class EnsembleMLP(nn.Module):
-    """K MLPs in -> hidden -> ... -> out with ReLU between layers and a linear output."""
+    """K MLPs in -> hidden -> ... -> out with ReLU between layers and a linear output; `one_by_one`: every
+    product member by member (see `bmm`)."""
+
+    one_by_one = False
 
     def __init__(self, members: int, in_features: int, hidden: tuple[int, ...], out_features: int,
                  fan_in: list[int] | None = None, generator: torch.Generator | None = None,
@@ -85,9 +105,18 @@ class EnsembleMLP(nn.Module):
         stacked.weights, stacked.biases = (nn.ParameterList([torch.cat(x).detach() for x in xs]) for xs in layers)
         return stacked
 
+    def members(self, rows: slice) -> EnsembleMLP:
+        """Members `rows` as an ensemble of their own that shares this one's memory, so it follows its training
+        (for evaluation: no gradients reach it)."""
+        part = type(self).__new__(type(self))
+        nn.Module.__init__(part)
+        part.weights, part.biases = (nn.ParameterList([nn.Parameter(p.detach()[rows], requires_grad=False)
+                                                       for p in params]) for params in (self.weights, self.biases))
+        return part
+
     def forward(self, x: Tensor, feature_major: bool = False) -> Tensor:
         """(K, batch, in_features) -> (K, batch, out_features), or (K, out_features, batch) if feature_major."""
-        return self.from_first_layer(linear(x, self.weights[0], self.biases[0]), feature_major)[0]
+        return self.from_first_layer(linear(x, self.weights[0], self.biases[0], self.one_by_one), feature_major)[0]
 
     def from_first_layer(self, pre_activation: Tensor, feature_major: bool = False) -> tuple[Tensor, list[Tensor]]:
         """The network from its first layer's pre-activation (K, batch, hidden[0]), which it overwrites, on: the
@@ -99,11 +128,12 @@ class EnsembleMLP(nn.Module):
         """
         hidden = [pre_activation.relu_()]
         for weight, bias in zip(self.weights[1:-1], self.biases[1:-1], strict=True):
-            hidden.append(linear(hidden[-1], weight, bias).relu_())
+            hidden.append(linear(hidden[-1], weight, bias, self.one_by_one).relu_())
         weight, bias = self.weights[-1], self.biases[-1]
         if feature_major:
-            return torch.baddbmm(bias.transpose(1, 2), weight.transpose(1, 2), hidden[-1].transpose(1, 2)), hidden
-        return linear(hidden[-1], weight, bias), hidden
+            return baddbmm(bias.transpose(1, 2), weight.transpose(1, 2), hidden[-1].transpose(1, 2),
+                           self.one_by_one), hidden
+        return linear(hidden[-1], weight, bias, self.one_by_one), hidden
 
     def backward(self, hidden: list[Tensor], grad: Tensor,
                  feature_major: bool = False) -> tuple[list[Tensor], list[Tensor], Tensor]:
@@ -111,19 +141,20 @@ class EnsembleMLP(nn.Module):
         but the first: the gradients of weights[1:] and biases[1:], and of the first layer's pre-activation."""
         last = len(self.weights) - 1
         if feature_major:  # the output layer in the transposed layout, then the usual one
-            weight_grads = [torch.bmm(grad, hidden[-1]).transpose(1, 2).contiguous()]
+            weight_grads = [bmm(grad, hidden[-1], self.one_by_one).transpose(1, 2).contiguous()]
             bias_grads = [grad.sum(2).unsqueeze(1)]
-            grad = relu_backward(torch.bmm(grad.transpose(1, 2), self.weights[last].transpose(1, 2)), hidden[-1])
+            grad = relu_backward(bmm(grad.transpose(1, 2), self.weights[last].transpose(1, 2), self.one_by_one),
+                                 hidden[-1])
             last -= 1
         else:
             weight_grads, bias_grads = [], []
         for layer in range(last, 0, -1):
-            weight_grads.append(weight_gradient(hidden[layer - 1], grad))
+            weight_grads.append(weight_gradient(hidden[layer - 1], grad, self.one_by_one))
             bias_grads.append(grad.sum(1, keepdim=True))
-            grad = relu_backward(input_gradient(grad, self.weights[layer]), hidden[layer - 1])
+            grad = relu_backward(input_gradient(grad, self.weights[layer], self.one_by_one), hidden[layer - 1])
         return weight_grads[::-1], bias_grads[::-1], grad
 
     def gradients(self, x: Tensor, hidden: list[Tensor], grad: Tensor, feature_major: bool = False) -> list[Tensor]:
         """Every parameter's gradient, in `parameters()` order, for inputs x and output gradients grad."""
         weight_grads, bias_grads, first = self.backward(hidden, grad, feature_major)
-        return [weight_gradient(x, first), *weight_grads, first.sum(1, keepdim=True), *bias_grads]
+        return [weight_gradient(x, first, self.one_by_one), *weight_grads, first.sum(1, keepdim=True), *bias_grads]

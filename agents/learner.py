@@ -19,7 +19,7 @@ from torch import Tensor, nn
 from torch.nn import functional
 
 from agents.algorithms import ALGORITHMS, Algorithm, Member, check_algorithm
-from agents.ensemble import EnsembleMLP, linear
+from agents.ensemble import EnsembleMLP, baddbmm, bmm, linear
 from agents.replay import Batch, ReplayBuffer
 from agents.sampling import gumbel_softmax, softmax
 from arena.scenarios import ScenarioSpec
@@ -113,18 +113,19 @@ class CriticsAt:
         weight = first_layer_weight(critics, mask)
         split = obs.shape[-2] * obs.shape[-1]
         self.action_weight = weight[:, split:]  # (K, N * A, hidden)
-        self.observed = linear(obs.flatten(2), weight[:, :split], critics.biases[0])
+        self.observed = linear(obs.flatten(2), weight[:, :split], critics.biases[0], critics.one_by_one)
 
     def forward(self, actions: Tensor) -> tuple[Tensor, list[Tensor]]:
         """Q (K, b) at actions (K, b, N, A), and the ReLU outputs that the gradients below need."""
-        q, hidden = self.critics.from_first_layer(torch.baddbmm(self.observed, actions.flatten(2), self.action_weight))
+        q, hidden = self.critics.from_first_layer(baddbmm(self.observed, actions.flatten(2), self.action_weight,
+                                                          self.critics.one_by_one))
         return q[..., 0], hidden
 
     def action_gradient(self, actions: Tensor) -> Tensor:
         """dQ_k/da (K, b, N, A) at actions, per sample: the direction MAAL perturbs against."""
         q, hidden = self.forward(actions)
         first = self.critics.backward(hidden, torch.ones_like(q)[..., None])[2]
-        return torch.bmm(first, self.action_weight.transpose(1, 2)).view_as(actions)
+        return bmm(first, self.action_weight.transpose(1, 2), self.critics.one_by_one).view_as(actions)
 
     def own_action_gradient(self, hidden: list[Tensor], grad: Tensor) -> Tensor:
         """Learner k's gradient with respect to its own agent k's action, feature-major (K, A, b), for output
@@ -133,7 +134,7 @@ class CriticsAt:
         n = self.agents  # row k is agent k % N of its run: its action columns are block k % N
         own_weight = (self.action_weight.unflatten(0, (-1, n)).unflatten(2, (n, -1)).diagonal(dim1=1, dim2=2)
                       .permute(0, 3, 1, 2).flatten(0, 1))  # (K, A, h)
-        return torch.bmm(own_weight, first.transpose(1, 2))
+        return bmm(own_weight, first.transpose(1, 2), self.critics.one_by_one)
 
 
 # hyper-parameters that may differ between the runs of one stack: they enter only an algorithm's own state
@@ -217,6 +218,8 @@ class Learner:
         self.actors, self.critics, self.target_actors, self.target_critics = (
             EnsembleMLP.concatenate(list(parts)) for parts in zip(*networks, strict=True))
         self.target_actors.requires_grad_(False)
+        for network in (self.actors, self.critics, self.target_actors, self.target_critics):
+            network.one_by_one = self.runs > 1 and n == 1  # a lone run of one agent: bmm's batch-of-one kernels
         self.target_critics.requires_grad_(False)
         # Adam and Polyak averaging see every run's parameters as tensors of their own (views of the stack's):
         # elementwise kernels round their vectorised body and their scalar tail differently, so a run must sit
@@ -351,7 +354,8 @@ class Learner:
         target = rewards + hp.gamma * target_critics.forward(next_actions)[0]
 
         first_weight = first_layer_weight(self.critics, self.critic_mask)
-        q, hidden = self.critics.from_first_layer(linear(inputs, first_weight, self.critics.biases[0]))
+        q, hidden = self.critics.from_first_layer(linear(inputs, first_weight, self.critics.biases[0],
+                                                         self.critics.one_by_one))
         error = q[..., 0] - target
         grads = self.critics.gradients(inputs, hidden, (2.0 / b) * error[..., None])
         if self.critic_mask is not None:
@@ -366,7 +370,8 @@ class Learner:
         runs = self.runs
         # Eq. 13: the actor's fresh action against the buffer's other actions, perturbed at that point
         own_obs = batch.obs.unflatten(0, (runs, n)).diagonal(dim1=1, dim2=3).permute(0, 3, 1, 2).flatten(0, 1)
-        logits, hidden = self.actors.from_first_layer(linear(own_obs, self.actors.weights[0], self.actors.biases[0]),
+        logits, hidden = self.actors.from_first_layer(linear(own_obs, self.actors.weights[0], self.actors.biases[0],
+                                                             self.actors.one_by_one),
                                                       feature_major=True)
         own = gumbel_softmax(logits, own_uniform, dim=1)
         actions = batch.actions.contiguous()

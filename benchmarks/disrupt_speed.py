@@ -26,18 +26,18 @@ from agents.training import untrained_checkpoint
 from arena.configs import SET_SIZE
 from arena.envs import MAX_CYCLES
 from arena.scenarios import parse_list
-from tournaments.disruption import Disruptor, DisruptSettings, run_key, train_disruptor
+from tournaments.disruption import Disruptors, DisruptSettings, run_key, train_disruptor
 from tournaments.population import load_population
 
 
 def evaluation_seconds(victim: Checkpoint, seed: int, settings: DisruptSettings, repeats: int = 3) -> float:
     """One curve point: the victim against a fresh disruptor on `settings.configs` configurations (best of)."""
-    run = Disruptor(victim, seed, settings)
-    run.evaluate(settings.configs)  # warm-up
+    run = Disruptors([victim], [seed], settings)
+    run.evaluate(0, settings.configs)  # warm-up
     best = float("inf")
     for _ in range(repeats):
         start = time.perf_counter()
-        run.evaluate(settings.configs)
+        run.evaluate(0, settings.configs)
         best = min(best, time.perf_counter() - start)
     return best
 

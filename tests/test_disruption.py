@@ -12,12 +12,13 @@ from agents.checkpoint import load_checkpoint
 from agents.learner import Hyperparameters
 from agents.training import untrained_checkpoint
 from tournaments.disruption import (
-    Disruptor,
+    Disruptors,
     DisruptSettings,
     converged,
     disruptor_jobs,
     run_key,
     train_disruptor,
+    train_disruptors,
     write_disruptor,
 )
 from tournaments.population import load_population
@@ -42,7 +43,7 @@ def test_convergence_rule() -> None:
 @pytest.mark.parametrize("scenario", ["keep-away", "predator-prey"])
 def test_the_disruptor_learns_from_minus_the_frozen_teams_reward(scenario, tmp_path) -> None:
     member = victim(tmp_path, scenario)
-    run = Disruptor(member.checkpoint, 0, DisruptSettings(episodes=100, hp=FAST))
+    run = Disruptors([member.checkpoint], [0], DisruptSettings(episodes=100, hp=FAST))
     before = {k: v.clone() for k, v in member.checkpoint.tensors.items()}
     run.run_batch(50)
     rewards = run.replay.split(run.replay.rows[0, : len(run.replay)]).rewards
@@ -53,8 +54,8 @@ def test_the_disruptor_learns_from_minus_the_frozen_teams_reward(scenario, tmp_p
         assert (rewards <= 0).all() and torch.all(rewards % 10 == 0)
     # the victim is never trained
     assert all(torch.equal(before[k], member.checkpoint.tensors[k]) for k in before)
-    assert all(torch.equal(run.victim.network.weights[0][k, :w.shape[0]], w)
-               for k, w in enumerate(member.checkpoint.tensors[f"actor.{a}.0.weight"] for a in run.victim.agents))
+    assert all(torch.equal(run.victims[0].network.weights[0][k, :w.shape[0]], w)
+               for k, w in enumerate(member.checkpoint.tensors[f"actor.{a}.0.weight"] for a in run.victims[0].agents))
 
 
 def test_a_disruptor_lowers_the_frozen_teams_reward(tmp_path) -> None:
@@ -83,6 +84,34 @@ def test_runs_repeat_bit_for_bit_and_stop_early_by_the_rule(tmp_path) -> None:
     stopped = train_disruptor(run_key(member, 3, patient), member.checkpoint)
     assert stopped["converged"] and stopped["episodes"] == 200
     assert stopped["curve"]["episode"] == [0, 100, 200] and stopped["curve"]["configs"] == [300, 300, 2500]
+
+
+def test_disruptors_trained_as_one_batch_equal_their_lone_runs(tmp_path) -> None:
+    """Two victims x two seeds as one batch, the victims stacked; with patience 2 the runs stop at different
+    points, and each run's curve, final evaluation, weights and metadata are its lone run's, to the bit."""
+    members = load_population([untrained_checkpoint(tmp_path / algo, "keep-away", algo, seed=seed)
+                               for algo, seed in (("maddpg", 0), ("m3ddpg", 5))])
+    settings = DisruptSettings(episodes=600, eval_every=100, configs=50, patience=2,
+                               hp=replace(FAST, learning_starts=500))
+    keys = [run_key(member, seed, settings) for member in members for seed in (0, 1)]
+    victims = [member.checkpoint for member in members for _ in (0, 1)]
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # bit identity is a claim about one thread count
+    try:
+        batched = train_disruptors(keys, victims, [None] * len(keys))
+        lone = [train_disruptor(key, checkpoint) for key, checkpoint in zip(keys, victims, strict=True)]
+    finally:
+        torch.set_num_threads(threads)
+    assert len({result["episodes"] for result in lone}) > 1  # some stopped early, while the others trained on
+    for mine, theirs in zip(batched, lone, strict=True):
+        assert {k: v for k, v in mine["curve"].items() if k != "wall_time_s"} == {
+            k: v for k, v in theirs["curve"].items() if k != "wall_time_s"}
+        for part in ("final", "tensors"):
+            assert mine[part].keys() == theirs[part].keys()
+            assert all(np.array_equal(mine[part][k], theirs[part][k]) for k in mine[part]), part
+        assert [mine[k] for k in ("episodes", "converged", "update_rounds")] == [
+            theirs[k] for k in ("episodes", "converged", "update_rounds")]
+        assert {**mine["meta"], "wall_time_s": 0} == {**theirs["meta"], "wall_time_s": 0}
 
 
 def test_disruptor_checkpoints_hold_the_victim_and_the_new_adversary(tmp_path) -> None:

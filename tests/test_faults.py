@@ -370,18 +370,21 @@ def disrupt_args(teams: Path, out: Path, cache: Path, *more: str) -> list[str]:
 
 
 def test_disrupt_survives_ctrl_c_and_sigkill(teams, tmp_path) -> None:
+    """Runs one at a time (--batch 1), so that the stops fall between cached runs; the reference trains the three
+    as one batch, so the runs interrupted and resumed one by one also equal the batched ones."""
     out, cache = tmp_path / "out", tmp_path / "cache"
-    first = interrupted(disrupt_args(teams, out, cache, "--jobs", "1"), signal.SIGINT,
+    one_at_a_time = ("--jobs", "1", "--batch", "1")
+    first = interrupted(disrupt_args(teams, out, cache, *one_at_a_time), signal.SIGINT,
                         lambda: len(entries(cache)) >= 1)
     one_line_error(first, "interrupted", "run the same command again")
     assert_nothing_half_written(out, cache)
     after_ctrl_c = len(entries(cache))
-    second = interrupted(disrupt_args(teams, out, cache, "--jobs", "1"), signal.SIGKILL,
+    second = interrupted(disrupt_args(teams, out, cache, *one_at_a_time), signal.SIGKILL,
                          lambda: len(entries(cache)) > after_ctrl_c)
     assert_nothing_half_written(out, cache)
     killed = len(entries(cache))
     assert second.returncode == -signal.SIGKILL and after_ctrl_c == 1 and killed == 2
-    assert f"3 disruptor runs ({killed} from the cache)" in once_more(*disrupt_args(teams, out, cache, "--jobs", "1"))
+    assert f"3 disruptor runs ({killed} from the cache)" in once_more(*disrupt_args(teams, out, cache, *one_at_a_time))
     assert_nothing_half_written(out, cache)
     # the same as an uninterrupted run, made again from what run.json records
     run = json.loads((out / "run.json").read_text())

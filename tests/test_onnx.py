@@ -330,9 +330,9 @@ def test_an_imported_mlp_can_be_disrupted_and_an_onnxruntime_team_is_refused(out
     _, files = outside
     victim = import_onnx("keep-away", files, "outside-mlp", tmp_path / "victim", ImportSettings(outputs="actions"))
     settings = disruption.DisruptSettings(episodes=1, num_envs=2, hp=replace(Hyperparameters(), buffer_size=16))
-    run = disruption.Disruptor(victim, 0, settings)
-    assert run.victim.outputs_actions and not run.team.outputs_actions
-    write_checkpoint(tmp_path / "disruptor", run.actor_tensors(), run.checkpoint_meta(0.0))
+    run = disruption.Disruptors([victim], [0], settings)
+    assert run.victims[0].outputs_actions and not run.teams[0].outputs_actions
+    write_checkpoint(tmp_path / "disruptor", run.actor_tensors(0), run.checkpoint_meta(0, 0.0))
     written = load_checkpoint(tmp_path / "disruptor")  # the victim's label and outputs stay with its agents
     assert (written.algorithm("normal"), written.algorithm("adversary")) == ("outside-mlp", "ddpg")
     assert written.outputs_actions(["agent_0"]) and not written.outputs_actions(["adversary_0"])

@@ -15,7 +15,9 @@ than `tolerance` (return units). The disruptor is a minimiser, so "no new low" i
 
 A disruptor is a training run (`agents.rollout`, its seeding included) whose normal team is frozen: the victim's
 actors act, and only the disruptor's agents are stored and updated. `run` is a whole `arena disrupt`: every
-victim against every seed, as cached jobs, and the tables, checkpoints and run.json it writes.
+victim against every seed, as cached jobs, and the tables, checkpoints and run.json it writes. The jobs not in
+the cache train as batches (`Disruptors`: every disruptor of a scenario and network size, up to
+`Execution.batch` per process, the victims stacked one per run), each disruptor's results its lone run's.
 """
 
 from __future__ import annotations
@@ -46,7 +48,7 @@ from tournaments.caching import cached, code_version
 from tournaments.evaluation import EpisodeReturns, EvaluationSettings, evaluate
 from tournaments.population import Member
 from tournaments.provenance import provenance
-from tournaments.scheduling import Execution, Job, ProgressWatch, run_jobs
+from tournaments.scheduling import Execution, Job, ProgressWatch, run_job_batches
 
 CURVE_COLUMNS = ["episode", "normal_reward", "adversary_reward", "configs", "update_rounds", "wall_time_s"]
 
@@ -92,16 +94,19 @@ class DisruptSettings:
 
 
 class LearnerTeam:
-    """The disruptor's live actors as an evaluator team."""
+    """Run `run`'s live disruptor actors as an evaluator team: that run's rows of the stacked actors, evaluated
+    as its lone run evaluates them."""
 
     outputs_actions = False
 
-    def __init__(self, learner: Learner) -> None:
+    def __init__(self, learner: Learner, run: int = 0) -> None:
         self.learner = learner
         self.agents = list(learner.spec.agents)
+        n = learner.spec.num_agents
+        self.actors = learner.actors.members(slice(run * n, (run + 1) * n))
 
     def logits(self, obs: dict[str, Tensor]) -> Tensor:
-        return self.learner.logits(self.learner.pad_observations(obs)[None])
+        return self.actors(self.learner.pad_observations(obs)[None].transpose(1, 2).flatten(0, 1))
 
 
 def zero_sum(env: BatchedEnv, rewards: Mapping[str, Tensor], learners: int) -> Tensor:
@@ -109,41 +114,43 @@ def zero_sum(env: BatchedEnv, rewards: Mapping[str, Tensor], learners: int) -> T
     return (-env.team_reward(rewards))[:, None].expand(-1, learners)
 
 
-class Disruptor(Rollout):
-    """One disruptor run: a rollout of the adversary side with DDPG, the victim's normal team frozen."""
+class Disruptors(Rollout):
+    """K disruptor runs as one batch (`agents.rollout.Rollout`): each a rollout of the adversary side with DDPG
+    against its own frozen victim's normal team, the victims stacked one per run. The victims must share the
+    scenario and network size."""
 
-    def __init__(self, victim: Checkpoint, seed: int, settings: DisruptSettings) -> None:
-        spec = victim.spec
+    def __init__(self, victims: Sequence[Checkpoint], seeds: Sequence[int], settings: DisruptSettings) -> None:
+        spec = victims[0].spec
         learners = len(spec.adversary_team)
-        self.victim = TeamPolicy(victim, "normal", device=settings.device)
-        super().__init__(spec, [dict.fromkeys(spec.adversary_team, "ddpg")],
-                         [replace(settings.hp, hidden=victim.hidden)],  # one network size per checkpoint
-                         [seed], settings.num_envs, settings.profile, settings.device, frozen=[self.victim],
+        self.victims = [TeamPolicy(victim, "normal", device=settings.device) for victim in victims]
+        super().__init__(spec, [dict.fromkeys(spec.adversary_team, "ddpg")] * len(victims),
+                         [replace(settings.hp, hidden=victim.hidden) for victim in victims],  # one size per victim
+                         list(seeds), settings.num_envs, settings.profile, settings.device, frozen=self.victims,
                          deterministic_frozen=settings.deterministic,
                          objective=lambda env, rewards: zero_sum(env, rewards, learners))
-        self.victim_checkpoint, self.seed, self.settings = victim, seed, settings
-        self.team = LearnerTeam(self.learner)
+        self.victim_checkpoints, self.seeds, self.settings = list(victims), list(seeds), settings
+        self.teams = [LearnerTeam(self.learner, run) for run in range(len(victims))]
 
-    def evaluate(self, count: int) -> EpisodeReturns:
-        return evaluate(self.spec.name, self.victim, self.team, self.settings.evaluation(count))
+    def evaluate(self, run: int, count: int) -> EpisodeReturns:
+        return evaluate(self.spec.name, self.victims[run], self.teams[run], self.settings.evaluation(count))
 
-    def checkpoint_meta(self, wall_time: float) -> dict[str, Any]:
-        victim = self.victim_checkpoint
+    def checkpoint_meta(self, run: int, wall_time: float) -> dict[str, Any]:
+        victim = self.victim_checkpoints[run]
         algorithms = {agent.name: agent.algorithm for agent in victim.agents}
         algorithms.update(dict.fromkeys(self.learned, "ddpg"))
         origin = {"disruptor": {"victim_sha256": victim.sha256, "victim_checkpoint": str(victim.path),
                                 "victim_algo": victim.algorithm("normal"), "settings": self.settings.as_dict()}}
-        meta = checkpoint_meta(self.spec, self.settings.profile, algorithms, victim.hidden, self.learner.hp.as_dict(),
-                               origin, self.episodes, self.seed, wall_time)
+        meta = checkpoint_meta(self.spec, self.settings.profile, algorithms, victim.hidden,
+                               self.learner.hps[run].as_dict(), origin, self.episodes, self.seeds[run], wall_time)
         imported = {agent: record for agent, record in victim.meta.get("imported", {}).items()
                     if agent in self.spec.normal_team}  # an imported victim's labels and outputs stay with it
         return {**meta, "imported": imported} if imported else meta
 
-    def actor_tensors(self) -> dict[str, Tensor]:
+    def actor_tensors(self, run: int) -> dict[str, Tensor]:
         """A complete checkpoint: the victim's normal actors as they were and the disruptor's actors."""
-        tensors = {name: tensor for name, tensor in self.victim_checkpoint.tensors.items()
+        tensors = {name: tensor for name, tensor in self.victim_checkpoints[run].tensors.items()
                    if name.split(".")[1] in self.spec.normal_team}
-        return {**tensors, **self.learner.actor_tensors()}
+        return {**tensors, **self.learner.actor_tensors(run)}
 
 
 def converged(points: list[float], patience: int, tolerance: float) -> bool:
@@ -157,53 +164,74 @@ def converged(points: list[float], patience: int, tolerance: float) -> bool:
 def train_disruptor(key: dict[str, Any], victim: Checkpoint,
                     progress: Callable[[dict[str, Any]], None] | None = None) -> dict[str, Any]:
     """The cached job: one disruptor run against `victim`, its learning curve, final evaluation and weights."""
-    settings = DisruptSettings.from_dict(key["settings"])
-    run = Disruptor(victim, key["seed"], settings)
+    return train_disruptors([key], [victim], [progress])[0]
+
+
+def train_disruptor_batch(kwargs: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
+    """A batch of `train_disruptor` jobs (their keyword arguments) trained as one; their results, in order."""
+    return train_disruptors([k["key"] for k in kwargs], [k["victim"] for k in kwargs],
+                            [k["progress"] for k in kwargs])
+
+
+def train_disruptors(keys: Sequence[dict[str, Any]], victims: Sequence[Checkpoint],
+                     progress: Sequence[Callable[[dict[str, Any]], None] | None]) -> list[dict[str, Any]]:
+    """Disruptor runs of one scenario, settings and network size trained as one batch (`Disruptors`), each
+    run's result that of `train_disruptor` alone: a run that stops early (the convergence rule) keeps the
+    result it had then, while its rows go on computing with the others'."""
+    settings = DisruptSettings.from_dict(keys[0]["settings"])
+    runs = Disruptors(victims, [key["seed"] for key in keys], settings)
     started = time.perf_counter()
-    curve: dict[str, list[float]] = {column: [] for column in CURVE_COLUMNS}
+    curves: list[dict[str, list[float]]] = [{column: [] for column in CURVE_COLUMNS} for _ in keys]
+    results: list[dict[str, Any] | None] = [None] * len(keys)
 
-    def record(returns: EpisodeReturns) -> None:
-        row = {"episode": run.episodes, "normal_reward": float(returns.normal.mean()),
+    def report_progress(run: int) -> None:  # the episodes so far and the latest curve point
+        if (report := progress[run]) is not None:
+            report({"episode": runs.episodes, "total": settings.episodes,
+                    "normal_reward": curves[run]["normal_reward"][-1]})
+
+    def record(run: int, returns: EpisodeReturns) -> None:
+        row = {"episode": runs.episodes, "normal_reward": float(returns.normal.mean()),
                "adversary_reward": float(returns.adversary.mean()), "configs": len(returns.config),
-               "update_rounds": run.update_rounds, "wall_time_s": round(time.perf_counter() - started, 3)}
+               "update_rounds": runs.update_rounds, "wall_time_s": round(time.perf_counter() - started, 3)}
         for column in CURVE_COLUMNS:
-            curve[column].append(row[column])
-        report_progress()
+            curves[run][column].append(row[column])
+        report_progress(run)
 
-    def report_progress() -> None:  # the episodes so far and the latest curve point
-        if progress is not None:
-            progress({"episode": run.episodes, "total": settings.episodes,
-                      "normal_reward": curve["normal_reward"][-1]})
+    def result(run: int, returns: EpisodeReturns, stopped_early: bool) -> dict[str, Any]:
+        wall_time = time.perf_counter() - started
+        return {
+            "curve": curves[run],
+            "final": {"config": returns.config, "normal_reward": returns.normal,
+                      "adversary_reward": returns.adversary},
+            "episodes": runs.episodes,
+            "converged": stopped_early,
+            "update_rounds": runs.update_rounds,
+            "wall_time_s": wall_time,
+            # copies: the stacked weights they view go on training while other runs of the batch continue
+            "tensors": {name: tensor.cpu().numpy().copy() for name, tensor in runs.actor_tensors(run).items()},
+            "meta": runs.checkpoint_meta(run, wall_time),
+        }
 
-    record(run.evaluate(settings.configs))  # episode 0: the victim against an untrained disruptor
-    stopped_early = False
-    while True:
-        next_point = min((run.episodes // settings.eval_every + 1) * settings.eval_every, settings.episodes)
-        while run.episodes < next_point:
-            run.run_batch(min(settings.num_envs, next_point - run.episodes))
-            report_progress()
-        done = run.episodes >= settings.episodes
-        returns = run.evaluate(settings.configs)
-        if not done and converged([*curve["normal_reward"], float(returns.normal.mean())], settings.patience,
-                                  settings.tolerance):
-            stopped_early = done = True
-        if done:
-            if len(returns.config) < SET_SIZE:  # the final point always uses every configuration
-                returns = run.evaluate(SET_SIZE)
-            record(returns)
-            break
-        record(returns)
-    wall_time = time.perf_counter() - started
-    return {
-        "curve": curve,
-        "final": {"config": returns.config, "normal_reward": returns.normal, "adversary_reward": returns.adversary},
-        "episodes": run.episodes,
-        "converged": stopped_early,
-        "update_rounds": run.update_rounds,
-        "wall_time_s": wall_time,
-        "tensors": {name: tensor.cpu().numpy() for name, tensor in run.actor_tensors().items()},
-        "meta": run.checkpoint_meta(wall_time),
-    }
+    for run in range(len(keys)):  # episode 0: the victim against an untrained disruptor
+        record(run, runs.evaluate(run, settings.configs))
+    while any(done is None for done in results):
+        live = [run for run, done in enumerate(results) if done is None]
+        next_point = min((runs.episodes // settings.eval_every + 1) * settings.eval_every, settings.episodes)
+        while runs.episodes < next_point:
+            runs.run_batch(min(settings.num_envs, next_point - runs.episodes))
+            for run in live:
+                report_progress(run)
+        end = runs.episodes >= settings.episodes
+        for run in live:
+            returns = runs.evaluate(run, settings.configs)
+            early = not end and converged([*curves[run]["normal_reward"], float(returns.normal.mean())],
+                                          settings.patience, settings.tolerance)
+            if (end or early) and len(returns.config) < SET_SIZE:  # the final point always uses every config
+                returns = runs.evaluate(run, SET_SIZE)
+            record(run, returns)
+            if end or early:
+                results[run] = result(run, returns, early)
+    return [done for done in results if done is not None]
 
 
 # ---- runs over a population -------------------------------------------------------------------------------
@@ -233,6 +261,11 @@ def disruptor_jobs(victims: list[Member], seeds: Sequence[int], settings: Disrup
             jobs.append(Job(run_id, function, {"key": run_key(victim, seed, settings), "victim": victim.checkpoint,
                                                "progress": progress(run_id) if progress else None}))
     return jobs
+
+
+def batch_group(job: Job[RunId]) -> tuple[str, tuple[int, ...]]:
+    """The disruptors that can train as one batch: those of a scenario against victims of one network size."""
+    return job.id.scenario, tuple(job.kwargs["victim"].hidden)
 
 
 def curves_table(victims: Mapping[RunId, Member], results: Mapping[RunId, Any]) -> pd.DataFrame:
@@ -350,7 +383,7 @@ def run(victim: str, paths: Sequence[str | Path], seeds: Sequence[int], settings
         done = RunsDone(0, len(jobs), 0, None, None)
         if progress is not None:
             progress(done)
-        for run_id, result, computed in run_jobs(jobs, execution):
+        for run_id, result, computed in run_job_batches(jobs, execution, batch_group, train_disruptor_batch):
             results[run_id] = result
             done = RunsDone(done.finished + 1, done.total, done.cached + (not computed), run_id,
                             float(result["final"]["normal_reward"].mean()))

@@ -95,8 +95,41 @@ def run_jobs(jobs: Sequence[Job[Id]], execution: Execution) -> Iterator[tuple[Id
     """Yield (job id, result, whether it was computed now) for every job: cached ones first, the others as
     they finish, in any order (one that another run stored meanwhile counts as cached). `execution.force`
     recomputes (and re-stores) every job."""
-    force = execution.force
     pending: list[tuple[Job[Id], bool]] = []  # (job, whether to overwrite its cache entry)
+    yield from _cached_results(jobs, execution.force, pending)
+    calls = [(_cached_call, (job.function, job.kwargs, overwrite)) for job, overwrite in pending]
+    for i, (result, computed) in run_calls(calls, execution):
+        yield pending[i][0].id, result, computed
+
+
+def run_job_batches(jobs: Sequence[Job[Id]], execution: Execution, group: Callable[[Job[Id]], Hashable],
+                    compute: Callable[[list[dict[str, Any]]], list[Any]]) -> Iterator[tuple[Id, Any, bool]]:
+    """`run_jobs` for jobs that compute faster together: those not cached, in batches of at most
+    `execution.batch` jobs of one `group`, each batch one call `compute(every job's kwargs)` that gives their
+    results in order, stored in the cache one by one as the batch finishes."""
+    pending: list[tuple[Job[Id], bool]] = []
+    yield from _cached_results(jobs, execution.force, pending)
+    groups: dict[Hashable, list[Job[Id]]] = {}
+    for job, _ in pending:
+        groups.setdefault(group(job), []).append(job)
+    batches = [members[i:i + execution.batch] for members in groups.values()
+               for i in range(0, len(members), execution.batch)]
+    calls = [(_batch_call, (compute, [job.function for job in batch], [job.kwargs for job in batch]))
+             for batch in batches]
+    for i, results in run_calls(calls, execution):
+        for job, result in zip(batches[i], results, strict=True):
+            yield job.id, result, True
+
+
+def _batch_call(compute: Callable[[list[dict[str, Any]]], list[Any]], functions: list[CachedFunction],
+                kwargs: list[dict[str, Any]]) -> list[Any]:
+    results = compute(kwargs)
+    return [function.store(k, result) for function, k, result in zip(functions, kwargs, results, strict=True)]
+
+
+def _cached_results(jobs: Sequence[Job[Id]], force: bool, pending: list[tuple[Job[Id], bool]]
+                    ) -> Iterator[tuple[Id, Any, bool]]:
+    """Yield the cached jobs' results; append the others to `pending`, with whether to overwrite their entry."""
     for job in jobs:
         if force or not job.is_cached():
             pending.append((job, force))
@@ -108,9 +141,6 @@ def run_jobs(jobs: Sequence[Job[Id]], execution: Execution) -> Iterator[tuple[Id
             pending.append((job, True))
             continue
         yield job.id, result, False
-    calls = [(_cached_call, (job.function, job.kwargs, overwrite)) for job, overwrite in pending]
-    for i, (result, computed) in run_calls(calls, execution):
-        yield pending[i][0].id, result, computed
 
 
 def _cached_call(function: CachedFunction, kwargs: dict[str, Any], overwrite: bool) -> tuple[Any, bool]:
