@@ -10,6 +10,7 @@ import pytest
 from typer.testing import CliRunner
 
 from arena.cli import app
+from arena.files import write_parquet
 from results.loading import ReportError, load_results
 from results.report import write_report
 from tests.test_tables import PAPER, synthetic_episodes
@@ -159,3 +160,18 @@ def test_the_report_records_its_settings_and_margins(tmp_path) -> None:
     for env, mean in trained.items():  # cross-run means of synthetic teams that play exactly their effects
         assert recorded["margins"][env] == pytest.approx(0.2 * abs(mean + 20.0), abs=0.1)
     assert "0.2 x the scenario's trained-versus-random gap" in (tmp_path / "report" / "REPORT.md").read_text()
+
+
+def test_episodes_export_to_csv(tmp_path) -> None:
+    """A cross-play's episodes.parquet comes back as the CSV users know, row for row; a folder that is not a
+    cross-play run is a one-line error."""
+    run = tmp_path / "x"
+    run.mkdir()
+    episodes = synthetic_episodes(PAPER, noise=1.0)
+    write_parquet(episodes, run / "episodes.parquet")
+    done = CliRunner().invoke(app, ["export-episodes", str(run)])
+    assert done.exit_code == 0, done.stderr
+    pd.testing.assert_frame_equal(pd.read_csv(run / "episodes.csv"), episodes, check_dtype=False)
+    (tmp_path / "empty").mkdir()
+    refused = CliRunner().invoke(app, ["export-episodes", str(tmp_path / "empty")])
+    assert refused.exit_code == 1 and "not a cross-play run" in refused.stderr
