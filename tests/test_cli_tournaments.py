@@ -11,6 +11,7 @@ import pandas as pd
 import pytest
 
 from agents.training import untrained_checkpoint
+from arena.files import relative_path
 
 TINY_DISRUPT = ["--episodes", "300", "--eval-every", "100", "--num-envs", "50", "--learning-starts", "2000",
                 "--batch-size", "128", "--buffer-size", "20000"]
@@ -148,6 +149,6 @@ def test_report_combines_runs_and_draws_training_curves(zoo, tmp_path) -> None:
     assert done.returncode == 0, done.stderr
     report = (tmp_path / "report" / "REPORT.md").read_text()
     assert "Training curves" in report and (tmp_path / "report" / "training_curves.png").is_file()
-    assert str(trained) in report  # provenance lists the checkpoints
+    assert f"`{relative_path(trained)}`" in report  # provenance lists the checkpoints, relative to the working folder
     missing = arena("report", str(tmp_path / "nothing"))
     assert_one_line_error(missing, "does not exist")
