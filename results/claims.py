@@ -43,7 +43,15 @@ import pandas as pd
 
 from results.power import per_run_variance, runs_needed
 from results.runs import ScenarioRuns, victim_cells
-from results.statistics import CONFIDENCE, EQUIVALENCE_CONFIDENCE, Cell, Estimate, RunDesign, run_difference
+from results.statistics import (
+    CONFIDENCE,
+    EQUIVALENCE_CONFIDENCE,
+    Cell,
+    Estimate,
+    RunDesign,
+    no_interval,
+    run_difference,
+)
 
 MA, MINIMAX, DDPG, RANDOM = "maddpg", "m3ddpg", "ddpg", "random"
 VERDICTS = ("holds", "fails", "equivalent", "undecided", "no interval")
@@ -99,7 +107,7 @@ class Comparison:
 
 def _difference(games: ScenarioRuns, first: Cell, second: Cell, design: RunDesign | None = None) -> Estimate:
     if not games.has_pairs(first) or not games.has_pairs(second):
-        return Estimate(float("nan"), float("nan"), float("nan"))
+        return no_interval(float("nan"))
     return run_difference(first, second, design or games.design)
 
 

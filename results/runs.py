@@ -18,7 +18,7 @@ import numpy as np
 import pandas as pd
 
 from results.labels import BASELINES
-from results.statistics import Cell, Estimate, RunDesign, run_difference, run_mean
+from results.statistics import Cell, Estimate, RunDesign, run_mean
 
 PAIRS = ("cross-run", "co-trained", "all")
 
@@ -89,9 +89,6 @@ class ScenarioRuns:
         elif pairs == "co-trained":
             values = np.where(same[:, :, None], values, np.nan)
         return Cell(values, (normal_runs, adversary_runs))
-
-    def difference(self, x: Cell, y: Cell) -> Estimate:
-        return run_difference(x, y, self.design)
 
     def mean(self, cell: Cell) -> Estimate:
         return run_mean(cell, self.design)

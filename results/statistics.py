@@ -98,11 +98,6 @@ class Estimate:
         return float(stats.t.cdf((self.value - reference) / self.se, self.df))
 
     @property
-    def var_runs(self) -> float:
-        """The runs' part of the variance at the current numbers of runs."""
-        return float(sum(v for _, v in self.parts))
-
-    @property
     def var_configs(self) -> float:
         return self.configs[1]
 
@@ -121,8 +116,9 @@ def from_parts(value: float, parts: Sequence[tuple[int, float]], configs: tuple[
     if variance == 0:
         return Estimate(value, value, value, 0.0, float("inf"), tuple(parts), configs)
     df = variance**2 / sum(v**2 / (n - 1) for n, v in pieces if v > 0)
-    half = stats.t.ppf((1 + confidence) / 2, df) * np.sqrt(variance)
-    return Estimate(value, value - half, value + half, float(np.sqrt(variance)), float(df), tuple(parts), configs)
+    found = Estimate(value, float("nan"), float("nan"), float(np.sqrt(variance)), float(df), tuple(parts), configs)
+    low, high = found.interval(confidence)
+    return replace(found, low=low, high=high)
 
 
 @dataclass(frozen=True)

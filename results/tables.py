@@ -25,6 +25,7 @@ from results.statistics import (
     Cell,
     Estimate,
     improvement_indicator,
+    no_interval,
     probability_of_improvement,
     run_difference,
     run_mean,
@@ -57,7 +58,7 @@ def _columns(prefix: str, estimate: Estimate) -> dict[str, float]:
 
 
 def _estimate(games: ScenarioRuns, cell: Cell) -> Estimate:
-    return games.mean(cell) if games.has_pairs(cell) else Estimate(float("nan"), float("nan"), float("nan"))
+    return games.mean(cell) if games.has_pairs(cell) else no_interval(float("nan"))
 
 
 def crossplay_matrix(scenarios: Mapping[str, ScenarioRuns]) -> pd.DataFrame:
@@ -151,7 +152,7 @@ def head_to_head(scenarios: Mapping[str, ScenarioRuns]) -> pd.DataFrame:
                 cell = Cell(improvement_indicator(cells[x].values, cells[y].values),
                             (cells[x].runs[0], cells[y].runs[0], adversaries))
                 estimate = probability_of_improvement(cell, games.design) if games.has_pairs(cell) else \
-                    Estimate(float("nan"), float("nan"), float("nan"))
+                    no_interval(float("nan"))
                 rows.append({"env": env, "algo_x": x, "algo_y": y, **_columns("probability", estimate),
                              "x_seeds": len(cell.runs[0]), "y_seeds": len(cell.runs[1]),
                              "adversaries": len(adversaries), "configs": cell.values.shape[-1]})

@@ -54,9 +54,7 @@ def test_no_committed_result_names_a_machine_path() -> None:
     zoo read the same on any machine."""
     tracked = subprocess.run(["git", "-C", str(ROOT), "ls-files", "results", "agents/zoo"], capture_output=True,
                              text=True, check=True).stdout.split()
-    # PLAN.md is only ever appended to: its old text, a command run with --cache /tmp/..., stays as written
-    texts = [ROOT / name for name in tracked if Path(name).suffix in (".csv", ".json", ".md", ".tex", ".sh")
-             and Path(name).name != "PLAN.md"]
+    texts = [ROOT / name for name in tracked if Path(name).suffix in (".csv", ".json", ".md", ".tex", ".sh")]
     assert texts, "no committed result files found"
     named = {str(path.relative_to(ROOT)): ABSOLUTE.search(path.read_text()).group(0)
              for path in texts if ABSOLUTE.search(path.read_text())}
