@@ -130,8 +130,8 @@ class EnsembleMLP(nn.Module):
         for weight, bias in zip(self.weights[1:-1], self.biases[1:-1], strict=True):
             hidden.append(linear(hidden[-1], weight, bias, self.one_by_one).relu_())
         weight, bias = self.weights[-1], self.biases[-1]
-        if feature_major:
-            return baddbmm(bias.transpose(1, 2), weight.transpose(1, 2), hidden[-1].transpose(1, 2),
+        if feature_major:  # W^T copied: with both operands transposed views CPU bmm takes a path ~12x slower
+            return baddbmm(bias.transpose(1, 2), weight.transpose(1, 2).contiguous(), hidden[-1].transpose(1, 2),
                            self.one_by_one), hidden
         return linear(hidden[-1], weight, bias, self.one_by_one), hidden
 

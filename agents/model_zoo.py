@@ -3,10 +3,11 @@
 A member is a checkpoint directory holding only what the arena needs to load and document it: the actors
 (`weights.safetensors`), `meta.json` and the learning curve (`curve.csv`); never the critics, optimisers or replay
 of its training state. The manifest has one row per member: its scenario, algorithm (both sides), seed, MAAL rate,
-episodes, world profile, purpose (`zoo`, or `alpha-selection` for the runs that chose M3DDPG's alpha), path
-inside the zoo, the sha256 of its weights, the `arena train` command that reproduces it, and its wall time and
-machine. `verify` checks every row against the files and its checkpoint's `meta.json`; nothing outside the zoo
-folder is ever read through a manifest path.
+episodes, world profile, purpose (`zoo`; `alpha-selection` for the runs that chose M3DDPG's alpha;
+`alpha-sensitivity` for M3DDPG at the grid's other alphas), path inside the zoo, the sha256 of its weights, the
+`arena train` command that reproduces it, and its wall time and machine (a member trained in a batch has the
+batch's wall time). `verify` checks every row against the files and its checkpoint's `meta.json`; nothing outside
+the zoo folder is ever read through a manifest path.
 """
 
 from __future__ import annotations
@@ -32,7 +33,7 @@ ZOO_DIR = Path(__file__).resolve().parent / "zoo"
 MANIFEST = "manifest.csv"
 CURVE = "curve.csv"
 SHIPPED = (WEIGHTS, META, CURVE)  # what a member directory holds
-PURPOSES = ("zoo", "alpha-selection")
+PURPOSES = ("zoo", "alpha-selection", "alpha-sensitivity")
 
 
 class ZooError(ValueError):

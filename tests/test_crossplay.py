@@ -52,7 +52,7 @@ def test_population_search_labels_and_skips_snapshots(zoo) -> None:
 
 def test_empty_zoo_says_how_to_get_a_population(tmp_path) -> None:
     with pytest.raises(PopulationError, match="arena zoo train"):
-        default_population(tmp_path / "zoo")
+        default_population(zoo=tmp_path / "zoo")
 
 
 def test_a_configuration_result_does_not_depend_on_how_many_are_asked_for(zoo) -> None:

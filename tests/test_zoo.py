@@ -29,6 +29,7 @@ from tournaments.zoo_training import (
     MemberPlan,
     ZooPlan,
     build,
+    build_order,
     first_stage,
     second_stage,
     select_alpha,
@@ -96,17 +97,38 @@ def test_manifest_paths_cannot_leave_the_zoo(tmp_path) -> None:
 def test_the_plan() -> None:
     plan = ZooPlan()
     first = first_stage(plan)
-    assert [m.algo for m in first[:12]] == ["maddpg"] * 12  # MADDPG first: the selection scores against it
-    assert len(first) == 12 + 4 * 3 * 2 + 12  # MADDPG, selection (3 alphas x 2 seeds), DDPG
+    assert [m.algo for m in first[:40]] == ["maddpg"] * 40  # MADDPG first: the selection scores against it
+    assert len(first) == 40 + 4 * 3 * 2 + 40  # MADDPG (10 seeds), selection (3 alphas x 2 seeds), DDPG
     assert {m.alpha for m in first if m.purpose == "alpha-selection"} == set(ALPHA_GRID) == {0.1, 0.01, 0.001}
     assert not {m.seed for m in first if m.purpose == "alpha-selection"} & set(plan.seeds)
-    assert len(second_stage(plan, {"keep-away": 0.01})) == 3
+    later = second_stage(plan, {"keep-away": 0.01})  # M3DDPG at the chosen alpha, then at the other two
+    assert [(m.purpose, m.alpha) for m in later] == [("zoo", 0.01)] * 10 + [("alpha-sensitivity", 0.1)] * 5 + [
+        ("alpha-sensitivity", 0.001)] * 5
+    assert later[-1].path == "alpha-sensitivity/keep-away/alpha-0.001/seed-4"
+    # the selection's needs first, then the zoo seed by seed (every algorithm and scenario), sensitivity runs last
+    order = build_order(first + second_stage(plan, dict.fromkeys(plan.scenarios, 0.01)), plan)
+    assert len(order) == len(first) + 4 * (10 + 2 * 5)
+    assert {(m.algo, m.purpose) for m in order[:36]} == {("maddpg", "zoo"), ("m3ddpg", "alpha-selection")}
+    zoo_part = order[36:36 + 4 * 3 * 10 - 12]
+    assert [m.seed for m in zoo_part] == sorted(m.seed for m in zoo_part) and zoo_part[0].seed == 0
+    assert {m.purpose for m in order[36 + len(zoo_part):]} == {"alpha-sensitivity"}
+    # the shipped zoo's first plan (3 seeds, no sensitivity runs) grows into this one, and no other way
+    first_plan = {key: value for key, value in replace(plan, seeds=(0, 1, 2), sensitivity_seeds=()).as_dict().items()
+                  if key not in ("sensitivity_seeds", "selection_opponent_seeds")}
+    assert plan.extends(first_plan) and plan.extends(plan.as_dict())
+    assert not replace(plan, seeds=(0, 1)).extends(first_plan)
+    assert not replace(plan, episodes=30_000).extends(first_plan)
+    assert not replace(plan, selection_opponent_seeds=(0, 1)).extends(first_plan)
     member = MemberPlan("keep-away", "m3ddpg", 1, 0.01, "zoo")
     assert member.command(plan) == ("arena train --env keep-away --algo m3ddpg --alpha 0.01 --seed 1 "
                                     "--episodes 60000 --num-envs 100 --profile mpe2")
     assert member.config(plan).hp.alpha == 0.01 and member.config(plan).episodes == 60_000
     with pytest.raises(ValueError, match="selection seeds"):
         ZooPlan(selection_seeds=(0,))
+    with pytest.raises(ValueError, match="selection seeds"):
+        ZooPlan(sensitivity_seeds=(100,))
+    with pytest.raises(ValueError, match="selection-opponent-seeds"):
+        ZooPlan(seeds=(5,))
     with pytest.raises(ValueError, match="held-out"):
         ZooPlan(selection_first_config=100)
     for bad in ({"seeds": (0, 0)}, {"alpha_grid": (0.1, 0.1)}, {"seeds": ()}, {"algorithms": ("td3",)}):
@@ -137,7 +159,7 @@ def test_the_selection_rule() -> None:
 def test_a_small_build_end_to_end(tmp_path) -> None:
     zoo, work = tmp_path / "zoo", tmp_path / "work"
     plan = ZooPlan(scenarios=("keep-away",), seeds=(0,), alpha_grid=(0.1, 0.01), selection_seeds=(5,),
-                   selection_configs=16, episodes=40, num_envs=20)
+                   sensitivity_seeds=(), selection_configs=16, episodes=40, num_envs=20)
     ddpg = MemberPlan("keep-away", "ddpg", 0, None, "zoo")
     # as a stopped build leaves a member that finished training but was not yet copied into the zoo
     trained = json.loads((train(ddpg.config(plan), work / ddpg.path) / "meta.json").read_text())
@@ -160,9 +182,22 @@ def test_a_small_build_end_to_end(tmp_path) -> None:
     assert stamps == {e.path: (zoo / e.path / "weights.safetensors").stat().st_mtime_ns for e in entries}
     with pytest.raises(ValueError, match="another plan"):
         build(replace(plan, seeds=(1,)), Execution(jobs=1), zoo, work)
-    # a population from the zoo is its members, never the alpha-selection runs
-    assert sorted(p.relative_to(zoo).as_posix() for p in default_population(zoo)) == [
-        "keep-away/ddpg/seed-0", "keep-away/m3ddpg/seed-0", "keep-away/maddpg/seed-0"]
+    # the plan grows by a seed and a sensitivity seed: the alpha stays chosen (no selection is rerun), and the new
+    # M3DDPG members train beside the first stage's, at the chosen alpha and at the other one
+    alpha = selections(zoo)["keep-away"]["alpha"]
+    grown = build(replace(plan, seeds=(0, 1), sensitivity_seeds=(0,)), Execution(jobs=1, batch=5), zoo, work)
+    assert sorted(e.path for e in grown if e not in entries) == [
+        f"alpha-sensitivity/keep-away/alpha-{0.1 if alpha == 0.01 else 0.01:g}/seed-0", "keep-away/ddpg/seed-1",
+        "keep-away/m3ddpg/seed-1", "keep-away/maddpg/seed-1"]
+    assert {e.alpha for e in grown if e.algo == "m3ddpg" and e.purpose == "zoo"} == {alpha}
+    assert verify(zoo) == [] and selections(zoo)["keep-away"]["alpha"] == alpha
+    with (zoo / "alpha_selection.csv").open() as handle:
+        assert len(list(csv.DictReader(handle))) == len(rows)
+    # a population from the zoo is its members, never the alpha-selection or alpha-sensitivity runs
+    assert sorted(p.relative_to(zoo).as_posix() for p in default_population(zoo=zoo)) == [
+        f"keep-away/{algo}/seed-{seed}" for algo in ("ddpg", "m3ddpg", "maddpg") for seed in (0, 1)]
+    assert [p.relative_to(zoo).parts[0] for p in default_population(("alpha-sensitivity",), zoo)] == [
+        "alpha-sensitivity"]
 
 
 def test_members_trained_as_one_batch_equal_their_manifest_commands(tmp_path) -> None:

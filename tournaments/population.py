@@ -32,6 +32,7 @@ if TYPE_CHECKING:
 
 SKIPPED_FOLDERS = {"intermediate"}
 ZOO = "zoo"  # the name of the shipped zoo's members as a population path
+ZOO_ALPHA = "zoo-alpha"  # the name of its alpha-sensitivity members (M3DDPG at the grid's other alphas)
 
 
 class PopulationError(ValueError):
@@ -92,9 +93,9 @@ def find_checkpoints(path: Path) -> list[Path]:
 def load_population(paths: Sequence[str | Path], scenarios: Iterable[str] = NAMES) -> list[Member]:
     """Every checkpoint under `paths`, validated (CheckpointError naming the file otherwise), without repeats
     (the same weights under the same algorithm labels); disruptor checkpoints are kept only when named
-    directly. Two names stand for populations of their own: `zoo`, the shipped zoo's members, and `random`, a
-    team of random actions for each of `scenarios` (`agents.baselines`); a folder of either name needs
-    its absolute path."""
+    directly. Three names stand for populations of their own: `zoo`, the shipped zoo's members; `zoo-alpha`, its
+    alpha-sensitivity members (M3DDPG at the alphas not chosen); and `random`, a team of random actions for each of
+    `scenarios` (`agents.baselines`); a folder of such a name needs its absolute path."""
     members: list[Member] = []
     seen: set[tuple[str, str, str, str]] = set()
 
@@ -110,7 +111,8 @@ def load_population(paths: Sequence[str | Path], scenarios: Iterable[str] = NAME
             for scenario in scenarios:
                 add(random_checkpoint(scenario), f"{RANDOM}/{scenario}")
             continue
-        for root in default_population() if str(given) == ZOO else [Path(given)]:
+        named = {ZOO: ("zoo",), ZOO_ALPHA: ("alpha-sensitivity",)}.get(str(given))
+        for root in [Path(given)] if named is None else default_population(named):
             for directory in find_checkpoints(root):
                 checkpoint = load_checkpoint(directory)
                 if directory == root or "disruptor" not in checkpoint.meta:
@@ -139,11 +141,11 @@ def label_path(label: str, zoo: Path = ZOO_DIR) -> str:
     return label
 
 
-def default_population(zoo: Path = ZOO_DIR) -> list[Path]:
-    """The shipped model zoo's members (its manifest's `zoo` rows, not the alpha-selection runs), or a
-    PopulationError that says how to get a population."""
+def default_population(purposes: Sequence[str] = ("zoo",), zoo: Path = ZOO_DIR) -> list[Path]:
+    """The shipped model zoo's members of `purposes` (by default its manifest's `zoo` rows, not the
+    alpha-selection or alpha-sensitivity runs), or a PopulationError that says how to get a population."""
     try:
-        members = zoo_checkpoints(zoo=zoo)
+        members = zoo_checkpoints(purposes, zoo)
     except ZooError as error:
         raise PopulationError(str(error)) from None
     if not members:

@@ -1,20 +1,27 @@
 """Regenerating the model zoo from its plan: every member trained, M3DDPG's alpha chosen by a rule fixed in advance.
 
-The plan (`ZooPlan`) is scenarios x algorithms x seeds at the paper's budget, plus the alpha-selection runs. It
-runs in two stages:
+The plan (`ZooPlan`) is scenarios x algorithms x seeds at the paper's budget, plus the alpha-selection and
+alpha-sensitivity runs. It runs in two stages:
 
 1. MADDPG and DDPG members, and the selection runs: M3DDPG on both sides for every alpha of the paper's grid
    {0.1, 0.01, 0.001}, with selection seeds that are not the zoo's;
-2. once the first stage is done (every scenario's MADDPG members, selection runs and other algorithms'
-   members), each scenario's alpha is chosen (`select_alpha`) and its M3DDPG members are trained with it.
+2. once a scenario's selection runs and the MADDPG members they are scored against are done, its alpha is
+   chosen (`select_alpha`); its M3DDPG members are trained with it, and its alpha-sensitivity members (M3DDPG
+   at the grid's other alphas, `sensitivity_seeds`) with those. A scenario whose alpha is already chosen trains
+   them beside the first stage.
+
+A plan may grow: a zoo built from a plan is extended by a plan that differs only in more seeds or more
+sensitivity seeds (`ZooPlan.extends`); anything else is refused, since the members already there would not be
+the new plan's.
 
 The selection rule (`select_alpha`, written down before any selection run finished): each selection run plays
-against every MADDPG zoo member of its scenario, in both roles, on held-out configurations drawn exactly like
-the fixed 2500 (mpe2's `reset(seed=s)`) but from seeds that the fixed sets never use (10,000 onwards), with
-Gumbel-noise seed 1 (the tournaments use 0). A run's score is its normal team's mean return against the MADDPG
-adversaries minus the MADDPG normal teams' mean return against its adversary: both in the normal team's reward,
-so the score is Figure 2's gap (Minimax vs MA minus MA vs Minimax) measured on data Figure 2 never sees. An
-alpha's score is the mean over its selection runs; the highest wins, a tie going to the smaller alpha.
+against every MADDPG zoo member of its scenario among the selection-opponent seeds (the shipped zoo's: 0, 1, 2),
+in both roles, on held-out configurations drawn exactly like the fixed 2500 (mpe2's `reset(seed=s)`) but from
+seeds that the fixed sets never use (10,000 onwards), with Gumbel-noise seed 1 (the tournaments use 0). A run's
+score is its normal team's mean return against the MADDPG adversaries minus the MADDPG normal teams' mean return
+against its adversary: both in the normal team's reward, so the score is Figure 2's gap (Minimax vs MA minus MA
+vs Minimax) measured on data Figure 2 never sees. An alpha's score is the mean over its selection runs; the
+highest wins, a tie going to the smaller alpha.
 
 A member trains in the work folder (`runs/zoo/<member path>`), resuming from its training state if it was
 interrupted, and is copied into the zoo (actors, metadata and curve: `agents.model_zoo.add_member`) the moment
@@ -60,9 +67,13 @@ class ZooPlan:
 
     scenarios: tuple[str, ...] = setting(NAMES, "Scenarios, comma-separated.")
     algorithms: tuple[str, ...] = setting(("maddpg", "ddpg", "m3ddpg"), "Algorithms (each on both sides).")
-    seeds: tuple[int, ...] = setting((0, 1, 2), "Seeds of every zoo member.")
+    seeds: tuple[int, ...] = setting(tuple(range(10)), "Seeds of every zoo member.")
     alpha_grid: tuple[float, ...] = setting(ALPHA_GRID, "M3DDPG's alpha candidates (the paper's grid).")
     selection_seeds: tuple[int, ...] = setting((100, 101), "Seeds of the alpha-selection runs (not the zoo's).")
+    selection_opponent_seeds: tuple[int, ...] = setting((0, 1, 2), "Seeds of the MADDPG members the selection "
+                                                                   "runs are scored against (those among --seeds).")
+    sensitivity_seeds: tuple[int, ...] = setting(tuple(range(5)), "Seeds of the alpha-sensitivity members: "
+                                                                  "M3DDPG at the grid's other alphas.")
     selection_configs: int = setting(500, "Held-out configurations that score the selection runs.")
     selection_first_config: int = setting(10_000, "mpe2 reset seed of the first held-out configuration (the fixed "
                                                   "sets use 0-2499).")
@@ -76,7 +87,8 @@ class ZooPlan:
         if unknown:
             raise ValueError(f"unknown scenario or algorithm {unknown[0]!r}; choose from {', '.join(NAMES)} and "
                              f"{', '.join(ALGORITHMS)}")
-        for name in ("scenarios", "algorithms", "seeds", "alpha_grid", "selection_seeds"):
+        for name in ("scenarios", "algorithms", "seeds", "alpha_grid", "selection_seeds", "selection_opponent_seeds",
+                     "sensitivity_seeds"):
             values = getattr(self, name)
             if len(set(values)) != len(values) or (not values and name in ("scenarios", "algorithms", "seeds")):
                 raise ValueError(f"{name.replace('_', '-')} must list distinct values, got {values!r}")
@@ -85,8 +97,11 @@ class ZooPlan:
         if "m3ddpg" in self.algorithms and ("maddpg" not in self.algorithms or not self.alpha_grid
                                             or not self.selection_seeds):
             raise ValueError("m3ddpg members need maddpg members, an alpha grid and selection seeds to choose alpha")
-        if set(self.seeds) & set(self.selection_seeds):
-            raise ValueError("selection seeds must differ from the zoo's seeds")
+        if set(self.seeds) & set(self.selection_seeds) or set(self.sensitivity_seeds) & set(self.selection_seeds):
+            raise ValueError("selection seeds must differ from the zoo's seeds and the sensitivity seeds")
+        if "m3ddpg" in self.algorithms and not set(self.selection_opponent_seeds) & set(self.seeds):
+            raise ValueError(f"no seed of selection-opponent-seeds {self.selection_opponent_seeds!r} is among the "
+                             f"seeds {self.seeds!r}: the selection runs need MADDPG members to be scored against")
         if self.selection_first_config < SET_SIZE:  # the fixed sets are mpe2 seeds 0 .. SET_SIZE - 1
             raise ValueError(f"held-out configurations must come from mpe2 seeds the fixed sets do not use "
                              f"(>= {SET_SIZE})")
@@ -94,6 +109,16 @@ class ZooPlan:
 
     def as_dict(self) -> dict[str, object]:
         return {key: list(value) if isinstance(value, tuple) else value for key, value in asdict(self).items()}
+
+    def extends(self, built: dict[str, Any]) -> bool:
+        """Whether this plan is the plan a zoo was `built` from (its stored `as_dict`), or that plan with more seeds
+        or sensitivity seeds. A stored plan from before a field existed has that field's value of then: no
+        sensitivity seeds, the selection scored against all its seeds."""
+        old = {"sensitivity_seeds": [], "selection_opponent_seeds": built.get("seeds"), **built}
+        new: dict[str, Any] = self.as_dict()
+        grown = ("seeds", "sensitivity_seeds")
+        return (old.keys() == new.keys() and all(old[key] == new[key] for key in new if key not in grown)
+                and all(set(old[key]) <= set(new[key]) for key in grown))
 
 
 @dataclass(frozen=True)
@@ -108,8 +133,8 @@ class MemberPlan:
 
     @property
     def path(self) -> str:
-        if self.purpose == "alpha-selection":
-            return f"alpha-selection/{self.scenario}/alpha-{self.alpha:g}/seed-{self.seed}"
+        if self.purpose in ("alpha-selection", "alpha-sensitivity"):
+            return f"{self.purpose}/{self.scenario}/alpha-{self.alpha:g}/seed-{self.seed}"
         return f"{self.scenario}/{self.algo}/seed-{self.seed}"
 
     def config(self, plan: ZooPlan) -> TrainConfig:
@@ -139,16 +164,36 @@ def first_stage(plan: ZooPlan) -> list[MemberPlan]:
 
 
 def second_stage(plan: ZooPlan, chosen: dict[str, float]) -> list[MemberPlan]:
-    """The M3DDPG members of every scenario whose alpha has been chosen."""
+    """The M3DDPG members of every scenario whose alpha has been chosen, then its alpha-sensitivity members."""
     if "m3ddpg" not in plan.algorithms:
         return []
-    return [MemberPlan(s, "m3ddpg", seed, chosen[s], "zoo") for s in plan.scenarios if s in chosen
-            for seed in plan.seeds]
+    scenarios = [s for s in plan.scenarios if s in chosen]
+    return ([MemberPlan(s, "m3ddpg", seed, chosen[s], "zoo") for s in scenarios for seed in plan.seeds]
+            + [MemberPlan(s, "m3ddpg", seed, alpha, "alpha-sensitivity") for s in scenarios
+               for alpha in plan.alpha_grid if alpha != chosen[s] for seed in plan.sensitivity_seeds])
+
+
+def selection_needs(member: MemberPlan, plan: ZooPlan) -> bool:
+    """Whether the alpha selection of the member's scenario waits for it: a selection run, or a MADDPG member the
+    selection runs are scored against."""
+    return member.purpose == "alpha-selection" or (
+        member.purpose == "zoo" and member.algo == "maddpg" and member.seed in plan.selection_opponent_seeds)
+
+
+def build_order(members: Sequence[MemberPlan], plan: ZooPlan) -> list[MemberPlan]:
+    """The order members train in: what the alpha selection needs first (its runs and the MADDPG members they are
+    scored against), then the zoo seed by seed over every scenario and algorithm, then the alpha-sensitivity
+    members seed by seed; so a build stopped anywhere leaves every algorithm with the same seeds, give or take
+    one. The order changes no member's numbers."""
+    def key(member: MemberPlan) -> tuple[int, int, int]:
+        stage = 0 if selection_needs(member, plan) else 2 if member.purpose == "alpha-sensitivity" else 1
+        return stage, member.seed, plan.scenarios.index(member.scenario)
+    return sorted(members, key=key)
 
 
 def batches(members: Sequence[MemberPlan], plan: ZooPlan, size: int) -> list[list[MemberPlan]]:
     """The members in batches of at most `size` that can train as one, each member joining the first batch, in
-    plan order, that it can share."""
+    the order given, that it can share."""
     groups: list[list[MemberPlan]] = []
     for member in members:
         group = next((g for g in groups if len(g) < size and batch_problem(
@@ -189,10 +234,12 @@ def heldout_configs(scenario: str, plan: ZooPlan) -> ConfigSet:
 
 
 def selection_rows(scenario: str, plan: ZooPlan, entries: Sequence[Entry], zoo: Path) -> pd.DataFrame:
-    """Every selection run of `scenario` against every MADDPG zoo member, in both roles, on the held-out set."""
+    """Every selection run of `scenario` against every MADDPG zoo member of the plan's selection-opponent seeds, in
+    both roles, on the held-out set."""
     configs = heldout_configs(scenario, plan)
     settings = EvaluationSettings(count=len(configs), noise_seed=plan.selection_noise_seed, profile=plan.profile)
-    opponents = [e for e in entries if e.env == scenario and e.algo == "maddpg" and e.purpose == "zoo"]
+    opponents = [e for e in entries if e.env == scenario and e.algo == "maddpg" and e.purpose == "zoo"
+                 and e.seed in plan.selection_opponent_seeds]
     runs = [e for e in entries if e.env == scenario and e.purpose == "alpha-selection"]
     rows = []
     for run in runs:
@@ -269,7 +316,7 @@ def _train_all(members: Sequence[MemberPlan], plan: ZooPlan, work: Path, executi
             yield member, work / member.path
         else:
             untrained.append(member)
-    groups = batches(untrained, plan, execution.batch)
+    groups = batches(build_order(untrained, plan), plan, execution.batch)
     calls = [(train_members, ([m.config(plan) for m in group], [work / m.path for m in group])) for group in groups]
     diverged = []
     for index, (paths, why) in run_calls(calls, execution):
@@ -287,14 +334,15 @@ def build(plan: ZooPlan, execution: Execution, zoo: Path = ZOO_DIR, work: Path =
     """Train what the zoo lacks of `plan` (skipping finished members, resuming interrupted ones) and return the
     manifest. The plan in effect is written to the zoo; a zoo built from another plan is refused."""
     plan_path = zoo / PLAN
-    if plan_path.exists() and json.loads(plan_path.read_text()) != plan.as_dict():
-        raise ValueError(f"{plan_path}: the zoo was built from another plan; pass the same settings, or build "
-                         "into another --zoo")
+    if plan_path.exists() and not plan.extends(json.loads(plan_path.read_text())):
+        raise ValueError(f"{plan_path}: the zoo was built from another plan; pass the same settings (more --seeds "
+                         "or --sensitivity-seeds may be added), or build into another --zoo")
     zoo.mkdir(parents=True, exist_ok=True)
     atomic_write_bytes(plan_path, (json.dumps(plan.as_dict(), indent=2) + "\n").encode())
     chosen = {s: float(v["alpha"]) for s, v in selections(zoo).items()}
     done = {entry.path for entry in read_manifest(zoo)}
-    total = len(first_stage(plan)) + len(plan.scenarios) * len(plan.seeds) * ("m3ddpg" in plan.algorithms)
+    later = len(plan.seeds) + (len(plan.alpha_grid) - 1) * len(plan.sensitivity_seeds)
+    total = len(first_stage(plan)) + len(plan.scenarios) * later * ("m3ddpg" in plan.algorithms)
     count = len(done)
 
     def report(kind: str, scenario: str, detail: str) -> None:
@@ -312,12 +360,13 @@ def build(plan: ZooPlan, execution: Execution, zoo: Path = ZOO_DIR, work: Path =
             report("member", member.scenario, member.path)
 
     report("start", "", f"{count} of {total} members already in {zoo}")
-    add(first_stage(plan))
+    add(first_stage(plan) + second_stage(plan, chosen))
     if "m3ddpg" in plan.algorithms:
+        newly = {}
         for scenario in plan.scenarios:
-            needed = [m.path for m in first_stage(plan) if m.scenario == scenario and m.algo != "ddpg"]
+            needed = [m.path for m in first_stage(plan) if m.scenario == scenario and selection_needs(m, plan)]
             if scenario not in chosen and all(path in done for path in needed):
-                chosen[scenario] = run_selection(scenario, plan, zoo)
-                report("alpha", scenario, f"alpha {chosen[scenario]:g}")
-        add(second_stage(plan, chosen))
+                newly[scenario] = run_selection(scenario, plan, zoo)
+                report("alpha", scenario, f"alpha {newly[scenario]:g}")
+        add(second_stage(plan, newly))
     return read_manifest(zoo)

@@ -28,7 +28,8 @@ EnvsOption = Annotated[
 PopulationOption = Annotated[
     list[Path] | None,
     typer.Option("--population", help="A checkpoint directory or a folder searched for them, or 'zoo' (the shipped "
-                                      "zoo, the default) or 'random' (uniformly random teams); repeatable.")]
+                                      "zoo, the default), 'zoo-alpha' (its M3DDPG members at the alphas not "
+                                      "chosen) or 'random' (uniformly random teams); repeatable.")]
 ReportOption = Annotated[bool, typer.Option(help="Write the tables, figures and REPORT.md into OUT/report.")]
 # the settings dataclasses whose fields are options, imported when a command is built, not with this module
 TRAIN_CONFIG, HYPERPARAMETERS = "agents.training:TrainConfig", "agents.learner:Hyperparameters"
