@@ -433,3 +433,44 @@ def training_curves(curves: pd.DataFrame, stem: str | Path) -> list[Path]:
     """Training curves (columns TRAINING_COLUMNS) to `<stem>.png` and `<stem>.pdf`."""
     return save(draw_training_curves(curves), stem)
 
+
+
+# ---------------------------------------------------------------------------------------------------- alpha
+
+
+ALPHA_COLUMNS = ["env", "alpha", "measure", "value", "value_low", "value_high"]
+ALPHA_MEASURES = {"figure2_gap": "Figure 2's gap", "figure3_end": "Figure 3's end return"}
+
+
+def draw_alpha_sweep(sweep: pd.DataFrame) -> Figure:
+    """Per scenario (columns) and measure (rows): the value against M3DDPG's alpha with its CI, MADDPG at 0;
+    the alphas are evenly spaced, since the grid is logarithmic and 0 has no logarithm."""
+    frame = _validated(sweep, ALPHA_COLUMNS, ["alpha", "value", "value_low", "value_high"], "alpha sweep")
+    _unique(frame, ["env", "measure", "alpha"], "alpha sweep")
+    envs = scenario_order(frame["env"])
+    measures = [m for m in ALPHA_MEASURES if m in set(frame["measure"])]
+    alphas = sorted(frame["alpha"].unique())
+    look = style("m3ddpg")
+    with mpl.rc_context(RC):
+        figure = Figure(figsize=(TEXT_WIDTH if len(envs) >= 3 else COLUMN_WIDTH, 0.35 + 1.6 * len(measures)),
+                        layout="constrained")
+        grid = figure.subplots(len(measures), len(envs), squeeze=False)
+        for row, measure in enumerate(measures):
+            for column, env in enumerate(envs):
+                axes = grid[row, column]
+                points = frame[(frame["env"] == env) & (frame["measure"] == measure)].sort_values("alpha")
+                x = [alphas.index(alpha) for alpha in points["alpha"]]
+                errors = np.vstack([points["value"] - points["value_low"], points["value_high"] - points["value"]])
+                axes.errorbar(x, points["value"], yerr=np.nan_to_num(errors), color=look["color"],
+                              marker=look["marker"], linestyle=look["linestyle"], capsize=2, linewidth=0.9)
+                axes.set_xticks(range(len(alphas)), ["MA" if alpha == 0 else f"{alpha:g}" for alpha in alphas])
+                axes.set_title(scenario_label(env) if row == 0 else "")
+                if column == 0:
+                    axes.set_ylabel(ALPHA_MEASURES[measure])
+        figure.supxlabel("M3DDPG's alpha (MA: MADDPG, alpha = 0)")
+    return figure
+
+
+def alpha_sweep(sweep: pd.DataFrame, stem: str | Path) -> list[Path]:
+    """The alpha figure from `results.alpha_sensitivity.sweep` to `<stem>.png` and `<stem>.pdf`."""
+    return save(draw_alpha_sweep(sweep), stem)

@@ -40,8 +40,10 @@ STYLE_CYCLE: list[dict[str, Any]] = [
 
 
 def algorithm_label(name: str) -> str:
-    """'m3ddpg' -> 'Minimax', 'maddpg' -> 'MA', 'ddpg' -> 'DDPG'; any other name as given."""
-    return ALGORITHM_LABELS.get(name, name)
+    """'m3ddpg' -> 'Minimax', 'maddpg' -> 'MA', 'ddpg' -> 'DDPG', 'm3ddpg@0.1' -> 'Minimax@0.1' (one alpha of
+    several, `results.alpha_sensitivity`); any other name as given."""
+    base, at, rest = name.partition("@")
+    return ALGORITHM_LABELS.get(base, base) + at + rest
 
 
 def scenario_label(name: str) -> str:

@@ -19,7 +19,7 @@ import pandas as pd
 from arena.files import check_directory, relative_path, write_json, write_text
 from arena.locks import output_folder
 from arena.settings import setting
-from results import claims, figures, tables
+from results import alpha_sensitivity, claims, figures, tables
 from results.claims import check_margin
 from results.labels import algorithm_label, scenario_label, scenario_order
 from results.loading import ReportError, Results, load_results, read_json
@@ -206,6 +206,26 @@ def claims_section(report: Report, results: Results, scenarios: Mapping[str, Sce
                  "alone is too large.")
 
 
+def alpha_section(report: Report, results: Results, seeds: dict[tuple[str, str], int]) -> None:
+    """The alpha figure (`results.alpha_sensitivity`) where a scenario's M3DDPG teams have several alphas."""
+    if not seeds:
+        return
+    sweep = alpha_sensitivity.sweep(results, seeds, pairs=report.settings.pairs)
+    if sweep.empty:
+        return
+    report.sections.append("## M3DDPG's alpha\n\nThe M3DDPG teams of these scenarios were trained with several "
+                           "MAAL rates, so every table above shows them per alpha (Minimax@alpha).\n")
+    shown = tables.display(sweep, {"value": "Value [95% CI]"}, ["runs"])
+    shown.insert(1, "Measure", sweep["measure"].map(figures.ALPHA_MEASURES))
+    shown.insert(2, "Alpha", ["MA (0)" if alpha == 0 else f"{alpha:g}" for alpha in sweep["alpha"]])
+    report.table("alpha_sweep", "Figure 2's gap and Figure 3's end against alpha", shown, sweep,
+                 "Gap: Minimax@alpha normal teams against MA adversaries minus MA normal teams against "
+                 "Minimax@alpha adversaries (zero at alpha = 0 by construction). End: the victims' final normal "
+                 "return under disruption, one disruptor seed. The M3DDPG runs of the same seeds at every alpha.")
+    report.figure(figures.alpha_sweep(sweep, report.out / "alpha_sweep"), "The alpha figure",
+                  f"Both measures against M3DDPG's alpha, MADDPG at alpha = 0; bars are {CONFIDENCE:.0%} CIs.")
+
+
 def replays_section(report: Report, results: Results) -> None:
     """Strips and GIFs of each scenario's best and worst cells, replayed with the cross-play's own settings."""
     run = next(run["run"] for run in results.runs if run["kind"] == "crossplay")
@@ -286,13 +306,13 @@ def write_report(paths: list[Path], out: Path, allow_mixed: bool = False, replay
         if not Path(path).is_dir():
             raise ReportError(f"{path} does not exist" if not Path(path).exists() else
                               f"{path} is a file, not a run directory")
-    results = load_results(paths, allow_mixed)
+    results, alpha_seeds = alpha_sensitivity.by_alpha(load_results(paths, allow_mixed))
     check_directory(out)
     settings = settings or ReportSettings()
     with output_folder(out):
         scenarios = by_scenario(results.episodes, settings.pairs) if results.episodes is not None else {}
         report = Report(out, settings, claims.margins(scenarios, settings.margin))
-        files = _write(results, report, scenarios, replays)
+        files = _write(results, report, scenarios, replays, alpha_seeds)
         envs = sorted({str(e) for frame in (results.episodes, results.final) if frame is not None
                        for e in frame["env"].unique()})
         write_json(provenance(envs, settings=asdict(settings), margins=report.margins,
@@ -300,7 +320,8 @@ def write_report(paths: list[Path], out: Path, allow_mixed: bool = False, replay
     return [*files, out / "run.json"]
 
 
-def _write(results: Results, report: Report, scenarios: Mapping[str, ScenarioRuns], replays: bool) -> list[Path]:
+def _write(results: Results, report: Report, scenarios: Mapping[str, ScenarioRuns], replays: bool,
+           alpha_seeds: dict[tuple[str, str], int]) -> list[Path]:
     out, settings = report.out, report.settings
     if results.episodes is not None:
         crossplay_section(report, results.episodes, scenarios)
@@ -309,6 +330,7 @@ def _write(results: Results, report: Report, scenarios: Mapping[str, ScenarioRun
     if replays and results.episodes is not None:
         replays_section(report, results)
     claims_section(report, results, scenarios)
+    alpha_section(report, results, alpha_seeds)
     if results.training is not None:
         report.sections.append("## Training\n")
         report.figure(figures.training_curves(results.training, out / "training_curves"), "Training curves",
