@@ -27,9 +27,9 @@ def test_the_record_has_begun() -> None:
 @pytest.mark.parametrize("part", PARTS, ids=[path.name for path in PARTS])
 def test_a_disruption_part_froze_the_zoo_members(part: Path) -> None:
     algo, env = part.name.split("-", 1)
-    members = {entry.sha256: entry for entry in read_manifest()
-               if entry.purpose == "zoo" and entry.env == env and entry.algo == algo}
-    assert len(members) == 3, f"the zoo has {len(members)} {algo} members for {env}"
+    members = {entry.sha256: entry for entry in read_manifest()  # the first record's victims: seeds 0-2
+               if entry.purpose == "zoo" and entry.env == env and entry.algo == algo and entry.seed in (0, 1, 2)}
+    assert len(members) == 3, f"the zoo has {len(members)} {algo} members of seeds 0-2 for {env}"
     run = json.loads((part / "run.json").read_text())
     assert {key: run["settings"][key] for key in PLAN} == PLAN
     assert {victim["sha256"] for victim in run["victims"]} == set(members) and run["seeds"] == [0, 1, 2]

@@ -40,13 +40,19 @@ runner = CliRunner()
 QUICK = Hyperparameters(batch_size=32, buffer_size=2_000, learning_starts=200)
 
 
-def test_the_shipped_zoo_verifies() -> None:
+def test_the_shipped_zoo_verifies_and_follows_its_plan() -> None:
     assert verify(ZOO_DIR) == []
     chosen = selections(ZOO_DIR)
-    for entry in read_manifest(ZOO_DIR):  # every M3DDPG member uses its scenario's selected alpha
-        if entry.algo == "m3ddpg" and entry.purpose == "zoo":
-            assert entry.alpha == chosen[entry.env]["alpha"]
-        assert entry.episodes == 60_000 and entry.profile == "mpe2"
+    plan = ZooPlan(**{key: tuple(value) if isinstance(value, list) else value
+                      for key, value in json.loads((ZOO_DIR / "plan.json").read_text()).items()})
+    members = {m.path: m for m in first_stage(plan) + second_stage(plan, {e: v["alpha"] for e, v in chosen.items()})}
+    for entry in read_manifest(ZOO_DIR):  # a member of the plan, trained by its command
+        member = members[entry.path]
+        assert (entry.env, entry.algo, entry.seed, entry.alpha, entry.purpose) == (
+            member.scenario, member.algo, member.seed, member.alpha, member.purpose)
+        assert entry.command == member.command(plan) and entry.episodes == 60_000 and entry.profile == "mpe2"
+        if entry.purpose == "alpha-sensitivity":  # M3DDPG at the alphas the selection did not choose
+            assert entry.alpha != chosen[entry.env]["alpha"] and entry.seed in plan.sensitivity_seeds
 
 
 def small_run(tmp_path, name: str = "run", algo: str = "maddpg"):
