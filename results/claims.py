@@ -22,6 +22,13 @@ The margin (`margins`) is a fraction of the scenario's trained-versus-random gap
 normal teams score than the random team against the same trained adversaries. Without the random population
 in the cross-play there is no margin and no comparison is called equivalent.
 
+Room (`room`): how far a team's algorithm can move the normal return at all, measured per scenario and role:
+the normal side's is that same gap; the adversary side's, the trained normal teams' return against the random
+adversary minus against the trained ones; the victims', their return before disruption minus the random
+normal team's against the trained adversaries. A comparison's room is that of the roles it varies (summed
+when it varies both); one whose room is under two margins, the width of the equivalence band, is flagged:
+there "equivalent" says the scenario leaves no room, not that the algorithms behave alike.
+
 - Figure 2 (M3DDPG paper): among the four cells of M3DDPG / MADDPG normal teams x adversaries, the highest is
   M3DDPG normal vs MADDPG adversary, the lowest MADDPG normal vs M3DDPG adversary.
 - Figure 3: M3DDPG normal teams keep a higher return than MADDPG ones against disruptive adversaries, at the end
@@ -65,20 +72,32 @@ def check_margin(fraction: float) -> float:
     return fraction
 
 
+def _mean(games: ScenarioRuns, cell: Cell) -> float:
+    return float(np.nanmean(cell.values)) if games.has_pairs(cell) else float("nan")
+
+
+def room(scenarios: Mapping[str, ScenarioRuns], final: pd.DataFrame | None = None) -> dict[str, dict[str, float]]:
+    """Per scenario with the random team: how far each role's algorithm can move the normal return (module
+    docstring), keyed "normal", "adversary" and (with disruption results) "victims"."""
+    found: dict[str, dict[str, float]] = {}
+    for env, games in scenarios.items():
+        trained = _mean(games, games.cell(None, None))
+        random_normal = _mean(games, games.cell(RANDOM, None)) if RANDOM in games.algorithms("normal") else np.nan
+        random_adversary = (_mean(games, games.cell(None, RANDOM)) if RANDOM in games.algorithms("adversary")
+                            else np.nan)
+        rooms = {"normal": abs(trained - random_normal), "adversary": abs(random_adversary - trained)}
+        if final is not None and (victims := final[final["env"] == env]).size:
+            rooms["victims"] = abs(float(victims["initial_normal_reward"].mean()) - random_normal)
+        found[str(env)] = {role: value for role, value in rooms.items() if np.isfinite(value)}
+    return {env: rooms for env, rooms in found.items() if rooms}
+
+
 def margins(scenarios: Mapping[str, ScenarioRuns], fraction: float) -> dict[str, float]:
     """Per scenario: `fraction` x (mean return of the trained normal teams against the trained adversaries -
-    that of the random normal team against the same adversaries); scenarios without the random team are left
-    out."""
+    that of the random normal team against the same adversaries), the normal side's `room`; scenarios without
+    the random team are left out."""
     check_margin(fraction)
-    found: dict[str, float] = {}
-    for env, games in scenarios.items():
-        if RANDOM not in games.algorithms("normal"):
-            continue
-        trained, random = games.cell(None, None), games.cell(RANDOM, None)
-        if games.has_pairs(trained) and games.has_pairs(random):
-            gap = float(np.nanmean(trained.values) - np.nanmean(random.values))
-            found[str(env)] = fraction * abs(gap)
-    return found
+    return {env: fraction * rooms["normal"] for env, rooms in room(scenarios).items() if "normal" in rooms}
 
 
 @dataclass(frozen=True)
@@ -88,6 +107,12 @@ class Comparison:
     what: str  # the difference, in words: "<first> minus <second>"
     estimate: Estimate
     margin: float = float("nan")
+    varies: tuple[str, ...] = ()  # the roles whose algorithm differs between the two cells (see `room`)
+
+    def room(self, rooms: Mapping[str, Mapping[str, float]]) -> float:
+        found = rooms.get(self.env, {})
+        return sum(found[r] for r in self.varies) if self.varies and all(r in found for r in self.varies) \
+            else float("nan")
 
     @property
     def verdict(self) -> str:
@@ -126,9 +151,11 @@ def figure2(scenarios: Mapping[str, ScenarioRuns], margin: Mapping[str, float] |
         ]
         for finding, first, second in cases:
             estimate = _difference(games, games.cell(*first), games.cell(*second))
+            varies = tuple(role for role, a, b in zip(("normal", "adversary"), first, second, strict=True)
+                           if a != b)
             comparisons.append(Comparison(finding, str(env), f"{first[0]} vs {first[1]} minus {second[0]} vs "
                                                              f"{second[1]}", estimate,
-                                          (margin or {}).get(str(env), float("nan"))))
+                                          (margin or {}).get(str(env), float("nan")), varies))
     return comparisons
 
 
@@ -141,11 +168,12 @@ def maddpg_over_ddpg(scenarios: Mapping[str, ScenarioRuns], margin: Mapping[str,
         if {MA, DDPG} <= games.algorithms("normal"):
             estimate = _difference(games, games.cell(MA, None), games.cell(DDPG, None))
             comparisons.append(Comparison(finding, str(env), "MADDPG normal minus DDPG normal, same adversaries",
-                                          estimate, found))
+                                          estimate, found, ("normal",)))
         if {MA, DDPG} <= games.algorithms("adversary"):
             estimate = _difference(games, games.cell(None, DDPG), games.cell(None, MA))
             comparisons.append(Comparison(finding, str(env), "normal return against DDPG minus against MADDPG "
-                                                             "adversaries, same normal teams", estimate, found))
+                                                             "adversaries, same normal teams", estimate, found,
+                                          ("adversary",)))
     return comparisons
 
 
@@ -167,7 +195,7 @@ def beats_random(scenarios: Mapping[str, ScenarioRuns], margin: Mapping[str, flo
             estimate = _difference(games, games.cell_of(named, partners), games.cell_of(random_normal, partners),
                                    games.design.fixing(named))
             comparisons.append(Comparison(finding, str(env), f"{checkpoint} normal minus random normal, same "
-                                                             "adversaries", estimate, found))
+                                                             "adversaries", estimate, found, ("normal",)))
         for checkpoint in sorted({str(c) for r, c in enumerate(games.adversary["checkpoint"])
                                   if c and r not in games.design.fixed}):
             named = games.teams("adversary", checkpoint, "checkpoint")
@@ -176,7 +204,7 @@ def beats_random(scenarios: Mapping[str, ScenarioRuns], margin: Mapping[str, flo
                                    games.cell_of(partners, named), games.design.fixing(named))
             comparisons.append(Comparison(finding, str(env), f"normal return against a random adversary minus "
                                                              f"against {checkpoint}, same normal teams", estimate,
-                                          found))
+                                          found, ("adversary",)))
     return comparisons
 
 
@@ -193,27 +221,31 @@ def figure3(final: pd.DataFrame, curves: pd.DataFrame, margin: Mapping[str, floa
             if {MA, MINIMAX} <= set(cells):
                 estimate = run_difference(cells[MINIMAX], cells[MA], design)
                 comparisons.append(Comparison(finding, env, f"Minimax minus MA victims, {what}", estimate,
-                                              (margin or {}).get(env, float("nan"))))
+                                              (margin or {}).get(env, float("nan")), ("victims",)))
     return comparisons
 
 
-def comparison_table(comparisons: list[Comparison]) -> pd.DataFrame:
-    """Every comparison with its interval, test and power analysis (`results.power`)."""
+def comparison_table(comparisons: list[Comparison], rooms: Mapping[str, Mapping[str, float]] | None = None
+                     ) -> pd.DataFrame:
+    """Every comparison with its interval, test, room (`room`; `cannot_discriminate` when under two margins)
+    and power analysis (`results.power`)."""
     rows = []
     for c in comparisons:
         e = c.estimate
         low, high = e.interval(CONFIDENCE)
+        space = c.room(rooms or {})
         rows.append({"finding": c.finding, "env": c.env, "comparison": c.what, "difference": e.value,
                      "difference_low": low, "difference_high": high, "se": e.se, "df": e.df,
                      "p_holds": e.p_above(), "p_fails": e.p_below(), "margin": c.margin, "verdict": c.verdict,
+                     "room": space, "cannot_discriminate": bool(space < 2 * c.margin),
                      "runs": min((n for n, _ in e.parts), default=0), "var_between_runs": per_run_variance(e),
                      "var_configs": e.var_configs,
                      "runs_for_difference": runs_needed(e, c.margin, "difference"),
                      "runs_for_equivalence": runs_needed(e, c.margin, "equivalence")})
     return pd.DataFrame(rows, columns=["finding", "env", "comparison", "difference", "difference_low",
                                        "difference_high", "se", "df", "p_holds", "p_fails", "margin", "verdict",
-                                       "runs", "var_between_runs", "var_configs", "runs_for_difference",
-                                       "runs_for_equivalence"])
+                                       "room", "cannot_discriminate", "runs", "var_between_runs", "var_configs",
+                                       "runs_for_difference", "runs_for_equivalence"])
 
 
 def finding_verdict(verdicts: list[str], p_fails: list[float]) -> str:

@@ -186,13 +186,30 @@ def claims_section(report: Report, results: Results, scenarios: Mapping[str, Sce
     report.table("claims", "Verdicts", shown, decided,
                  "Holds: every comparison holds. Fails: Holm's procedure over the comparisons rejects one. "
                  "Equivalent: every comparison is. See the rules below.")
-    table = claims.comparison_table(comparisons)
+    rooms = claims.room(scenarios, results.final)
+    table = claims.comparison_table(comparisons, rooms)
     shown = tables.display(table, {"difference": "Difference [95% CI]"}, []).assign(
         Finding=table["finding"], Comparison=table["comparison"], Margin=table["margin"].round(3),
-        Verdict=table["verdict"])
+        Verdict=table["verdict"], Room=table["room"].round(3),
+        Flag=table["cannot_discriminate"].map({True: "no room", False: ""}))
     report.table("claim_comparisons", "Comparisons behind the verdicts", shown, table,
                  "Differences of mean normal-team return; the runs (within each algorithm) and the "
-                 "configurations that both sides share are deleted once for both.")
+                 "configurations that both sides share are deleted once for both. Room: how far the roles the "
+                 "comparison varies can move the normal return at all; 'no room' where that is under two "
+                 "margins, so that 'equivalent' there says the scenario leaves no room, not that the "
+                 "algorithms behave alike.")
+    if rooms:
+        room = pd.DataFrame([{"env": env, **{f"{role}_room": rooms[env].get(role, float("nan"))
+                                             for role in ("normal", "adversary", "victims")},
+                              "two_margins": 2 * margins.get(env, float("nan"))} for env in sorted(rooms)])
+        shown = room.assign(env=room["env"].map(scenario_label)).round(3).rename(columns={
+            "env": "Scenario", "normal_room": "Normal side", "adversary_room": "Adversary side",
+            "victims_room": "Victims", "two_margins": "Two margins"})
+        report.table("room", "Room: how far each role can move the normal return", shown, room,
+                     "Normal side: trained normal teams minus the random one, against trained adversaries. "
+                     "Adversary side: trained normal teams against the random adversary minus against trained "
+                     "ones. Victims: their return before disruption minus the random normal team's against "
+                     "trained adversaries.")
     power = table.drop_duplicates(["env", "comparison"])
     shown = tables.display(power, {}, []).assign(
         Comparison=power["comparison"], SE=power["se"].round(3), Runs=power["runs"],

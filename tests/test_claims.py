@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pandas as pd
+import pytest
 
 from results.claims import (
     beats_random,
@@ -172,3 +173,28 @@ def test_co_trained_pairs_are_left_out_unless_asked_for() -> None:
     first = "m3ddpg vs maddpg minus maddpg vs maddpg"
     assert abs(cross.set_index("comparison").difference[first]) < 0.3
     assert mixed.set_index("comparison").difference[first] < -1.0
+
+
+def test_room_flags_the_comparisons_a_scenario_leaves_no_room_for() -> None:
+    """An adversary that moves the normal return by 0.2 whatever it is (keep-away's measured case: -8.68 against a
+    random adversary, about -8.9 against trained ones): the comparisons that vary the adversary are flagged, those
+    that vary the normal team (room 11.1 against a margin of 1.11) are not."""
+    from results.claims import margins, room
+    from tests.test_tables import synthetic_episodes
+
+    ka = "keep-away"
+    effects = {(ka, "m3ddpg", "maddpg"): -8.8, (ka, "m3ddpg", "m3ddpg"): -8.9, (ka, "maddpg", "maddpg"): -8.9,
+               (ka, "maddpg", "m3ddpg"): -9.0, (ka, "random", "maddpg"): -20.0, (ka, "random", "m3ddpg"): -20.0,
+               (ka, "m3ddpg", "random"): -8.7, (ka, "maddpg", "random"): -8.7, (ka, "random", "random"): -15.0}
+    scenarios = by_scenario(synthetic_episodes(effects, configs=4))
+    final = pd.DataFrame({"env": [ka, ka], "initial_normal_reward": [-9.0, -10.0]})
+    rooms = room(scenarios, final)[ka]
+    # trained vs trained over cross-run pairs: (9 x -8.8 + 6 x -8.9 + 6 x -8.9 + 9 x -9.0) / 30 = -8.9
+    assert rooms["normal"] == pytest.approx(11.1) and rooms["adversary"] == pytest.approx(0.2)
+    assert rooms["victims"] == pytest.approx(10.5) and margins(scenarios, 0.1)[ka] == pytest.approx(1.11)
+    table = comparison_table(figure2(scenarios, margins(scenarios, 0.1)), room(scenarios, final)).drop_duplicates(
+        "comparison").set_index("comparison")
+    assert table.loc["m3ddpg vs maddpg minus m3ddpg vs m3ddpg", "room"] == pytest.approx(0.2)
+    assert table.loc["m3ddpg vs maddpg minus maddpg vs m3ddpg", "room"] == pytest.approx(11.3)  # both roles vary
+    flagged = set(table.index[table.cannot_discriminate])
+    assert flagged == {"m3ddpg vs maddpg minus m3ddpg vs m3ddpg", "maddpg vs maddpg minus maddpg vs m3ddpg"}
