@@ -44,6 +44,27 @@ def test_a_disruption_part_froze_the_zoo_members(part: Path) -> None:
     assert ((final.initial_normal_reward - final.final_normal_reward - final.gap).abs() < 1e-9).all()
 
 
+VICTIM_PARTS = sorted(path.parent.relative_to(DISRUPTION) for path in DISRUPTION.glob("**/seed-*/run.json"))
+
+
+@pytest.mark.parametrize("member", VICTIM_PARTS, ids=[path.as_posix() for path in VICTIM_PARTS])
+def test_a_decisive_record_part_froze_its_zoo_member(member: Path) -> None:
+    """A part of the decisive record (PLAN.md 2026-12-17 (d)) is one victim, at the zoo path it is filed under:
+    disruptor seeds 0, 1, 2 for a zoo member, seed 0 for an alpha-sensitivity member, the plan's budget."""
+    part = DISRUPTION / member
+    entry = next(e for e in read_manifest() if e.path == member.as_posix())
+    seeds = [0] if entry.purpose == "alpha-sensitivity" else [0, 1, 2]
+    run = json.loads((part / "run.json").read_text())
+    assert {key: run["settings"][key] for key in PLAN} == PLAN and run["seeds"] == seeds
+    assert [victim["sha256"] for victim in run["victims"]] == [entry.sha256]
+    final = pd.read_csv(part / "final.csv")
+    assert set(final.victim_sha256) == {entry.sha256} and sorted(final.disruptor_seed) == seeds
+    assert set(final.victim_checkpoint) == {f"zoo/{entry.path}"} and set(final.victim_algo) == {entry.algo}
+    assert (final.episodes == PLAN["episodes"]).all() and not final.converged_early.any()
+    points = pd.read_csv(part / "curves.csv").groupby("disruptor_seed").episode.apply(list)
+    assert all(p == list(range(0, 20_001, 1000)) for p in points) and len(points) == len(seeds)
+
+
 ROOT = Path(__file__).resolve().parent.parent
 # an absolute path as a machine writes it: /work/..., /home/..., /tmp/..., C:\... (in CSV, JSON, Markdown, LaTeX)
 ABSOLUTE = re.compile(r"(?<![\w.~/-])(/(?:work|home|root|tmp|Users|mnt|opt|var|srv)/|[A-Za-z]:\\)")
