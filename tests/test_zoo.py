@@ -31,6 +31,8 @@ from tournaments.zoo_training import (
     build,
     build_order,
     first_stage,
+    plan_progress,
+    planned,
     second_stage,
     select_alpha,
     selections,
@@ -43,8 +45,7 @@ QUICK = Hyperparameters(batch_size=32, buffer_size=2_000, learning_starts=200)
 def test_the_shipped_zoo_verifies_and_follows_its_plan() -> None:
     assert verify(ZOO_DIR) == []
     chosen = selections(ZOO_DIR)
-    plan = ZooPlan(**{key: tuple(value) if isinstance(value, list) else value
-                      for key, value in json.loads((ZOO_DIR / "plan.json").read_text()).items()})
+    plan = ZooPlan.from_dict(json.loads((ZOO_DIR / "plan.json").read_text()))
     members = {m.path: m for m in first_stage(plan) + second_stage(plan, {e: v["alpha"] for e, v in chosen.items()})}
     for entry in read_manifest(ZOO_DIR):  # a member of the plan, trained by its command
         member = members[entry.path]
@@ -122,6 +123,9 @@ def test_the_plan() -> None:
     first_plan = {key: value for key, value in replace(plan, seeds=(0, 1, 2), sensitivity_seeds=()).as_dict().items()
                   if key not in ("sensitivity_seeds", "selection_opponent_seeds")}
     assert plan.extends(first_plan) and plan.extends(plan.as_dict())
+    assert ZooPlan.from_dict(first_plan).sensitivity_seeds == () and planned(ZooPlan.from_dict(first_plan)) == 60
+    with pytest.raises(ZooError, match="unknown fields"):
+        ZooPlan.from_dict({**first_plan, "mystery": 1})
     assert not replace(plan, seeds=(0, 1)).extends(first_plan)
     assert not replace(plan, episodes=30_000).extends(first_plan)
     assert not replace(plan, selection_opponent_seeds=(0, 1)).extends(first_plan)
@@ -183,6 +187,7 @@ def test_a_small_build_end_to_end(tmp_path) -> None:
     with (zoo / "alpha_selection.csv").open() as handle:
         rows = list(csv.DictReader(handle))
     assert len(rows) == 2 * 1 * 2  # two selection runs x one MADDPG member x two roles
+    assert plan_progress(zoo) == (5, 5, [])
     stamps = {e.path: (zoo / e.path / "weights.safetensors").stat().st_mtime_ns for e in entries}
     assert build(plan, Execution(jobs=1), zoo, work) == entries  # nothing left to train
     assert stamps == {e.path: (zoo / e.path / "weights.safetensors").stat().st_mtime_ns for e in entries}
@@ -191,6 +196,8 @@ def test_a_small_build_end_to_end(tmp_path) -> None:
     # the plan grows by a seed and a sensitivity seed: the alpha stays chosen (no selection is rerun), and the new
     # M3DDPG members train beside the first stage's, at the chosen alpha and at the other one
     alpha = selections(zoo)["keep-away"]["alpha"]
+    (zoo / "plan.json").write_text(json.dumps(replace(plan, seeds=(0, 1), sensitivity_seeds=(0,)).as_dict()))
+    assert plan_progress(zoo)[:2] == (5, 9) and plan_progress(zoo)[2][-1].startswith("alpha-sensitivity/")
     grown = build(replace(plan, seeds=(0, 1), sensitivity_seeds=(0,)), Execution(jobs=1, batch=5), zoo, work)
     assert sorted(e.path for e in grown if e not in entries) == [
         f"alpha-sensitivity/keep-away/alpha-{0.1 if alpha == 0.01 else 0.01:g}/seed-0", "keep-away/ddpg/seed-1",
@@ -263,6 +270,9 @@ def test_the_zoo_commands(tmp_path) -> None:
     assert verified.exit_code == 0 and verified.output.startswith("ok: "), verified.output
     listed = runner.invoke(app, ["zoo", "list"])
     assert listed.exit_code == 0 and f"({len(read_manifest(ZOO_DIR))} members)" in listed.output
+    done, total, todo = plan_progress(ZOO_DIR)
+    assert done == len(read_manifest(ZOO_DIR)) and total - done == len(todo)  # every alpha is chosen
+    assert f"{done} of the plan's {total} members in the zoo" in listed.output
     shutil.copytree(ZOO_DIR, tmp_path / "zoo")
     entry = read_manifest(tmp_path / "zoo")[0]
     (tmp_path / "zoo" / entry.path / "curve.csv").unlink()

@@ -35,7 +35,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Callable, Iterator, Sequence
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -110,14 +110,25 @@ class ZooPlan:
     def as_dict(self) -> dict[str, object]:
         return {key: list(value) if isinstance(value, tuple) else value for key, value in asdict(self).items()}
 
+    @classmethod
+    def from_dict(cls, stored: dict[str, Any]) -> ZooPlan:
+        """The plan a zoo's plan.json stores (`as_dict`). A field the stored plan predates has its value of then:
+        no sensitivity seeds, the selection scored against all the plan's seeds."""
+        unknown = sorted(set(stored) - {f.name for f in fields(cls)})
+        if unknown:
+            raise ZooError(f"a stored zoo plan with unknown fields {unknown}: written by another version of arena?")
+        then = {"sensitivity_seeds": [], "selection_opponent_seeds": stored.get("seeds", []), **stored}
+        values: dict[str, Any] = {key: tuple(value) if isinstance(value, list) else value
+                                  for key, value in then.items()}
+        return cls(**values)
+
     def extends(self, built: dict[str, Any]) -> bool:
-        """Whether this plan is the plan a zoo was `built` from (its stored `as_dict`), or that plan with more seeds
-        or sensitivity seeds. A stored plan from before a field existed has that field's value of then: no
-        sensitivity seeds, the selection scored against all its seeds."""
-        old = {"sensitivity_seeds": [], "selection_opponent_seeds": built.get("seeds"), **built}
+        """Whether this plan is the plan a zoo was `built` from (its stored `as_dict`, read as `from_dict` reads
+        it), or that plan with more seeds or sensitivity seeds."""
+        old: dict[str, Any] = ZooPlan.from_dict(built).as_dict()
         new: dict[str, Any] = self.as_dict()
         grown = ("seeds", "sensitivity_seeds")
-        return (old.keys() == new.keys() and all(old[key] == new[key] for key in new if key not in grown)
+        return (all(old[key] == new[key] for key in new if key not in grown)
                 and all(set(old[key]) <= set(new[key]) for key in grown))
 
 
@@ -295,6 +306,26 @@ def run_selection(scenario: str, plan: ZooPlan, zoo: Path = ZOO_DIR) -> float:
 # ---- the build ---------------------------------------------------------------------------------------------
 
 
+def planned(plan: ZooPlan) -> int:
+    """How many members `plan` has, M3DDPG's counted before their alpha is chosen."""
+    later = len(plan.seeds) + (len(plan.alpha_grid) - 1) * len(plan.sensitivity_seeds)
+    return len(first_stage(plan)) + len(plan.scenarios) * later * ("m3ddpg" in plan.algorithms)
+
+
+def plan_progress(zoo: Path = ZOO_DIR) -> tuple[int, int, list[str]]:
+    """The zoo against the plan it is built from (its plan.json): members there, members planned, and the paths
+    still to train in build order (M3DDPG's only where the scenario's alpha is chosen)."""
+    path = zoo / PLAN
+    if not path.is_file():
+        raise ZooError(f"{path}: no plan; a zoo gets one from its first `arena zoo train`")
+    plan = ZooPlan.from_dict(json.loads(path.read_text()))
+    done = {entry.path for entry in read_manifest(zoo)}
+    chosen = {s: float(v["alpha"]) for s, v in selections(zoo).items()}
+    todo = [m.path for m in build_order(first_stage(plan) + second_stage(plan, chosen), plan) if m.path not in done]
+    return len(done), planned(plan), todo
+
+
+
 @dataclass(frozen=True)
 class BuildEvent:
     """What `build` reports: a member added to the zoo, or a scenario's alpha chosen."""
@@ -341,8 +372,7 @@ def build(plan: ZooPlan, execution: Execution, zoo: Path = ZOO_DIR, work: Path =
     atomic_write_bytes(plan_path, (json.dumps(plan.as_dict(), indent=2) + "\n").encode())
     chosen = {s: float(v["alpha"]) for s, v in selections(zoo).items()}
     done = {entry.path for entry in read_manifest(zoo)}
-    later = len(plan.seeds) + (len(plan.alpha_grid) - 1) * len(plan.sensitivity_seeds)
-    total = len(first_stage(plan)) + len(plan.scenarios) * later * ("m3ddpg" in plan.algorithms)
+    total = planned(plan)
     count = len(done)
 
     def report(kind: str, scenario: str, detail: str) -> None:

@@ -106,9 +106,13 @@ def zoo_verify(zoo: ZooOption) -> None:
 
 @zoo_app.command("list")
 def zoo_list(zoo: ZooOption) -> None:
-    """The zoo's manifest as a table."""
+    """The zoo's manifest as a table, and how much of its plan is built."""
     from agents.model_zoo import read_manifest
     from arena.display import print_manifest
+    from tournaments.zoo_training import plan_progress
 
     with one_line_errors():
         print_manifest(read_manifest(zoo))
+        done, total, todo = plan_progress(zoo)
+    shown = ", ".join(todo[:3]) + (", ..." if len(todo) > 3 else "")
+    typer.echo(f"{done} of the plan's {total} members in the zoo" + (f"; next: {shown}" if todo else ""))
