@@ -24,9 +24,10 @@ PAIRS = ("cross-run", "co-trained", "all")
 
 
 class ScenarioRuns:
-    def __init__(self, games: pd.DataFrame, pairs: str = "cross-run") -> None:
+    def __init__(self, games: pd.DataFrame, pairs: str = "cross-run", value: str = "normal_reward") -> None:
         """`games`: one scenario's tidy cross-play episodes; `pairs`: which (normal run, adversary run) pairs a
-        cell holds unless a call says otherwise (module docstring)."""
+        cell holds unless a call says otherwise (module docstring); `value`: the result each cell holds (the
+        normal team's return, or the adversary team's own, "adversary_reward")."""
         if pairs not in PAIRS:
             raise ValueError(f"unknown pairs {pairs!r}; choose from {', '.join(PAIRS)}")
         self.pairs = pairs
@@ -58,7 +59,7 @@ class ScenarioRuns:
         flat = (normal_code.astype(np.int64) * len(shas) + adversary_code) * len(self.configs) + config_code
         if len(flat) and np.bincount(flat, minlength=self.values.size).max() > 1:
             raise ValueError("duplicate results for the same normal team, adversary and configuration")
-        self.values.reshape(-1)[flat] = games["normal_reward"].to_numpy(dtype=np.float64)
+        self.values.reshape(-1)[flat] = games[value].to_numpy(dtype=np.float64)
 
     def algorithms(self, side: str) -> set[str]:
         """The algorithms that play `side` here."""
