@@ -433,3 +433,115 @@ def training_curves(curves: pd.DataFrame, stem: str | Path) -> list[Path]:
     """Training curves (columns TRAINING_COLUMNS) to `<stem>.png` and `<stem>.pdf`."""
     return save(draw_training_curves(curves), stem)
 
+
+
+# ---------------------------------------------------------------------------------------------------- ratings
+
+RATING_COLUMNS = ["env", "rating", "role", "entity", "value", "value_low", "value_high"]
+SWEEP_COLUMNS = ["env", "alpha", "role", "entity", "mass"]
+PROFILE_COLUMNS = ["algo", "tau", "fraction", "low", "high"]
+ROLE_LABELS = {"normal": "normal team", "adversary": "adversary"}
+
+
+def draw_ratings(ratings: pd.DataFrame, titles: dict[str, str]) -> Figure:
+    """Algorithm-level ratings with their CIs: one row of panels per rating (`titles`: rating -> axis label),
+    one panel per scenario, the normal and adversary roles side by side, a marker per algorithm."""
+    frame = _validated(ratings, RATING_COLUMNS, ["value", "value_low", "value_high"], "ratings")
+    _unique(frame, ["env", "rating", "role", "entity"], "ratings")
+    envs, algorithms = scenario_order(frame["env"]), algorithm_order(frame["entity"])
+    names = [name for name in titles if name in set(frame["rating"])]
+    with mpl.rc_context(RC):
+        figure = Figure(figsize=(TEXT_WIDTH if len(envs) >= 3 else COLUMN_WIDTH, 0.45 + 1.35 * len(names)),
+                        layout="constrained")
+        grid = figure.subplots(len(names), len(envs), squeeze=False)
+        width = 0.7 / max(len(algorithms), 1)
+        for row, name in enumerate(names):
+            for column, env in enumerate(envs):
+                axes = grid[row, column]
+                for slot, algorithm in enumerate(algorithms):
+                    look = style(algorithm, algorithms)
+                    for x, role in enumerate(("normal", "adversary")):
+                        part = frame[(frame["env"] == env) & (frame["rating"] == name) & (frame["role"] == role)
+                                     & (frame["entity"] == algorithm)]
+                        if part.empty:
+                            continue
+                        value, low, high = part.iloc[0][["value", "value_low", "value_high"]]
+                        error = [[max(value - low, 0.0)], [max(high - value, 0.0)]] if np.isfinite(low) else None
+                        axes.errorbar(x - 0.35 + width * (slot + 0.5), value, yerr=error, color=look["color"],
+                                      marker=look["marker"], linestyle="none", capsize=1.5, elinewidth=0.7)
+                axes.set_xticks([0, 1], [ROLE_LABELS["normal"], ROLE_LABELS["adversary"]])
+                axes.set_xlim(-0.5, 1.5)
+                if row == 0:
+                    axes.set_title(scenario_label(env))
+                if column == 0:
+                    axes.set_ylabel(_wrap(titles[name], 18))
+        figure.legend(handles=_algorithm_handles(algorithms), loc="outside upper center", ncols=len(algorithms))
+    return figure
+
+
+def ratings_figure(ratings: pd.DataFrame, titles: dict[str, str], stem: str | Path) -> list[Path]:
+    """`draw_ratings` to `<stem>.png` and `<stem>.pdf`."""
+    return save(draw_ratings(ratings, titles), stem)
+
+
+def draw_alpharank_sweep(sweep: pd.DataFrame) -> Figure:
+    """alpha-Rank's sweep: per scenario and role, each algorithm's stationary mass against the selection
+    intensity alpha (log scale)."""
+    frame = _validated(sweep, SWEEP_COLUMNS, ["alpha", "mass"], "alpharank_sweep")
+    _unique(frame, ["env", "role", "entity", "alpha"], "alpharank_sweep")
+    envs, algorithms = scenario_order(frame["env"]), algorithm_order(frame["entity"])
+    with mpl.rc_context(RC):
+        figure = Figure(figsize=(TEXT_WIDTH if len(envs) >= 3 else COLUMN_WIDTH, 0.45 + 1.5 * 2),
+                        layout="constrained")
+        grid = figure.subplots(2, len(envs), squeeze=False, sharey=True)
+        for row, role in enumerate(("normal", "adversary")):
+            for column, env in enumerate(envs):
+                axes = grid[row, column]
+                for slot, algorithm in enumerate(algorithms):
+                    part = frame[(frame["env"] == env) & (frame["role"] == role) & (frame["entity"] == algorithm)]
+                    if part.empty:
+                        continue
+                    part = part.sort_values("alpha")
+                    look = style(algorithm, algorithms)
+                    axes.plot(part["alpha"], part["mass"], color=look["color"], linestyle=look["linestyle"],
+                              marker=look["marker"], markevery=_markevery(len(part), slot, len(algorithms)))
+                axes.set_xscale("log")
+                axes.set_ylim(-0.03, 1.03)
+                axes.set_title(f"{scenario_label(env)}: {ROLE_LABELS[role]}")
+        figure.supxlabel("Selection intensity alpha")
+        figure.supylabel("alpha-Rank mass")
+        figure.legend(handles=_algorithm_handles(algorithms), loc="outside upper center", ncols=len(algorithms))
+    return figure
+
+
+def alpharank_sweep(sweep: pd.DataFrame, stem: str | Path) -> list[Path]:
+    """`draw_alpharank_sweep` to `<stem>.png` and `<stem>.pdf`."""
+    return save(draw_alpharank_sweep(sweep), stem)
+
+
+def draw_performance_profiles(profiles: pd.DataFrame) -> Figure:
+    """Performance profiles (rliable's): per algorithm, the fraction of its runs' normalised scores above tau,
+    with the bootstrap band."""
+    frame = _validated(profiles, PROFILE_COLUMNS, ["tau", "fraction", "low", "high"], "performance_profiles")
+    _unique(frame, ["algo", "tau"], "performance_profiles")
+    algorithms = algorithm_order(frame["algo"])
+    with mpl.rc_context(RC):
+        figure = Figure(figsize=(COLUMN_WIDTH, 2.2), layout="constrained")
+        axes = figure.subplots()
+        for slot, algorithm in enumerate(algorithms):
+            part = frame[frame["algo"] == algorithm].sort_values("tau")
+            look = style(algorithm, algorithms)
+            axes.fill_between(part["tau"], part["low"], part["high"], color=look["color"], alpha=0.2, linewidth=0,
+                              step="post")
+            axes.step(part["tau"], part["fraction"], where="post", color=look["color"], linestyle=look["linestyle"],
+                      label=algorithm_label(algorithm))
+        axes.set_xlabel("Normalised score tau")
+        axes.set_ylabel("Fraction of runs with score > tau")
+        axes.set_ylim(-0.02, 1.02)
+        axes.legend(handles=_algorithm_handles(algorithms))
+    return figure
+
+
+def performance_profiles(profiles: pd.DataFrame, stem: str | Path) -> list[Path]:
+    """`draw_performance_profiles` to `<stem>.png` and `<stem>.pdf`."""
+    return save(draw_performance_profiles(profiles), stem)

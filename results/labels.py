@@ -27,6 +27,7 @@ SCENARIOS = list(SCENARIO_LABELS)  # the paper's panel order (Figures 2 and 3, l
 KNOWN_STYLES: dict[str, dict[str, Any]] = {
     "m3ddpg": {"color": "#e45a4f", "linestyle": "-", "marker": "o", "hatch": ""},
     "maddpg": {"color": "#1c3f94", "linestyle": "--", "marker": "s", "hatch": "////"},
+    "random": {"color": "#8c8c8c", "linestyle": ":", "marker": "x", "hatch": ""},  # the baseline, in the ratings
 }
 # DDPG takes the first entry, other algorithms the next ones in order. The first three have brightnesses of their
 # own in greyscale (about 73%, 10% and 42%); beyond that, line style, marker and hatch keep the series apart.

@@ -22,6 +22,7 @@ EPISODES_CSV = "episodes.csv"  # cross-play runs made before Parquet, and the ex
 CURVES = "curves.csv"
 FINAL = "final.csv"
 TRAINING_CURVE = "curve.csv"
+MATRIX = "matrix.csv"  # a cross-play run's per-cell means
 RUN = "run.json"
 # settings that must agree between combined cross-play runs, or their numbers mean different things
 COMPARABLE = ("deterministic", "noise_seed", "profile")
@@ -36,6 +37,8 @@ REQUIRED = {
     FINAL: ["env", "victim_checkpoint", "victim_algo", "disruptor_seed", "victim_sha256", "episodes",
             "initial_normal_reward", "final_normal_reward", "gap"],
     TRAINING_CURVE: ["episodes", "reward_normal_team", "reward_adversary_team"],
+    MATRIX: ["env", "normal_checkpoint", "normal_algo", "adversary_checkpoint", "adversary_algo", "normal_reward",
+             "adversary_reward"],
 }
 LABELS = ["env", "normal_checkpoint", "normal_algo", "adversary_checkpoint", "adversary_algo", "normal_sha256",
           "adversary_sha256"]
@@ -128,7 +131,10 @@ def _training_rows(directory: Path, label: str) -> pd.DataFrame:
     return pd.DataFrame({"env": meta.get("scenario", "unknown"), "checkpoint": label,
                          "normal_algo": "/".join(map(str, algorithms["normal"])) or "unknown",
                          "adversary_algo": "/".join(map(str, algorithms["adversary"])) or "unknown",
-                         "episodes": curve["episodes"], "reward_normal_team": curve["reward_normal_team"],
+                         "episodes": curve["episodes"],
+                         # environment steps, where the curve logs them (marl-eval's step count)
+                         "transitions": curve["transitions"] if "transitions" in curve else float("nan"),
+                         "reward_normal_team": curve["reward_normal_team"],
                          "reward_adversary_team": curve["reward_adversary_team"]})
 
 
@@ -218,3 +224,31 @@ def export_episodes(run: Path, out: Path) -> Path:
         raise ReportError(f"{run} is not a cross-play run (no {EPISODES} in it)")
     write_csv(read_csv(episodes_file(run)), out)
     return out
+
+
+def matrix_episodes(directory: Path) -> pd.DataFrame:
+    """A cross-play run's matrix.csv as episodes of one configuration each, every cell's mean over its
+    configurations: for a run whose per-episode file is not at hand (the record's committed matrix). A
+    checkpoint's label stands for its weights' digest."""
+    frame = read_csv(directory / MATRIX)
+    return frame.assign(config=0, normal_sha256=frame["normal_checkpoint"].astype(str),
+                        adversary_sha256=frame["adversary_checkpoint"].astype(str))[EPISODE_COLUMNS]
+
+
+def load_crossplay(paths: list[Path], allow_mixed: bool = False) -> Results:
+    """`load_results`, where a folder holding only a cross-play's matrix.csv counts as a cross-play run of cell
+    means (`matrix_episodes`); ReportError if no cross-play results are among `paths`, or if cell means and
+    per-episode results are mixed."""
+    matrices = [Path(p) for p in paths if Path(p).is_dir() and run_kind(Path(p)) is None and (Path(p) / MATRIX).is_file()]
+    others = [Path(p) for p in paths if Path(p) not in matrices]
+    results = load_results(others, allow_mixed) if others else Results()
+    if matrices:
+        if results.episodes is not None:
+            raise ReportError(f"{matrices[0]} holds cell means only ({MATRIX}) and other runs hold episodes; rate "
+                              "them separately")
+        results.episodes = pd.concat([matrix_episodes(p) for p in matrices], ignore_index=True)
+        results.runs += [{"path": str(p), "kind": "crossplay", "run": read_json(p / RUN)} for p in matrices]
+    if results.episodes is None:
+        raise ReportError(f"no cross-play results under {', '.join(map(str, paths))}: ratings need a cross-play "
+                          f"run ({EPISODES}, or its {MATRIX})")
+    return results

@@ -20,9 +20,12 @@ from arena.files import check_directory, relative_path, write_json, write_text
 from arena.locks import output_folder
 from arena.settings import setting
 from results import claims, figures, tables
+from results.aggregates import aggregates
 from results.claims import check_margin
 from results.labels import algorithm_label, scenario_label, scenario_order
-from results.loading import ReportError, Results, load_results, read_json
+from results.loading import ReportError, Results, load_crossplay, load_results, read_json
+from results.ratings import RATINGS
+from results.ratings.population import Ratings, RatingSettings, rate
 from results.replays import best_and_worst
 from results.runs import PAIRS, ScenarioRuns, by_scenario
 from results.statistics import CONFIDENCE, CONFIG_BLOCKS, EQUIVALENCE_CONFIDENCE
@@ -150,6 +153,98 @@ def crossplay_section(report: Report, episodes: pd.DataFrame, scenarios: Mapping
                       f"Cross-play heat map: {scenario_label(env)}",
                       "Mean normal-team return of every normal checkpoint (rows) against every adversary "
                       "checkpoint (columns).")
+
+
+def ratings_section(report: Report, results: Results, scenarios: Mapping[str, ScenarioRuns],
+                    settings: RatingSettings | None = None) -> Ratings:
+    """Population ratings of each scenario's two-role game (`results.ratings`), their agreement with the
+    head-to-head comparisons, and rliable's aggregates across scenarios (`results.aggregates`)."""
+    assert results.episodes is not None
+    settings = settings or RatingSettings()
+    rated = rate(results.episodes, settings, report.settings.pairs, results.final)
+    report.sections.append("## Ratings\n\nEach scenario's empirical two-role game: every normal team against every "
+                           "adversary team, each side scored by its own return (the adversary's own reward, not "
+                           "minus the normal team's: the scenarios are not zero-sum). Higher is better in both "
+                           "roles; rank 1 is the best of its role. " + "; ".join(
+                               f"**{r.title}**: {r.meaning}" for r in RATINGS.values()) + ".\n\n" + rating_rules(
+                               settings) + "\n")
+    titles = {name: r.title for name, r in RATINGS.items()}
+    table = rated.table.assign(rating=rated.table["rating"].map(lambda n: titles.get(n, n)))
+    counts = ["rank", "rank_stability"] + (["exploitability"] if results.final is not None else [])
+    for level, name, title, note in (
+            ("algorithm", "ratings", "Ratings per algorithm", "An algorithm's teams taken together (its runs' "
+             "results averaged over the report's pairs). Rank stability: the share of bootstrap draws in which it "
+             "keeps its rank." + (" Exploitability: the drop a disruptor inflicts on its normal team (the "
+                                  "disruption table's gap)." if results.final is not None else "")),
+            ("team", "ratings_teams", "Ratings per team (checkpoint)", "Every checkpoint's teams; intervals and "
+             "rank stability from the configuration blocks alone (a checkpoint is a fixed object).")):
+        part = table[table["level"] == level].drop(columns="level").reset_index(drop=True)
+        shown = tables.display(part, {"value": "Rating [95% CI]"}, counts).assign(
+            Rating=part["rating"], Role=part["role"], Team=part["entity"].fillna("").map(
+                lambda e: algorithm_label(e) if level == "algorithm" else e), Note=part["note"])
+        shown = shown[["Scenario", "Rating", "Role", "Team", "Rating [95% CI]", *counts[:1],
+                       *[c.replace("_", " ") for c in counts[1:]], "Note"]].rename(columns={"rank": "Rank"})
+        report.table(name, title, shown, part, note)
+    numbers = table[(table["level"] == "algorithm") & table["value"].notna()]
+    if len(numbers):
+        report.figure(figures.ratings_figure(numbers, {r.title: r.title for r in RATINGS.values()},
+                                             report.out / "ratings"), "Ratings per algorithm",
+                      f"Each rating per scenario, normal and adversary roles, with {CONFIDENCE:.0%} CIs (jackknife "
+                      "over runs and configuration blocks).")
+    sweep = rated.sweep[rated.sweep["level"] == "algorithm"]
+    if len(sweep):
+        report.figure(figures.alpharank_sweep(sweep, report.out / "alpharank_sweep"), "alpha-Rank sweep",
+                      "Each algorithm's stationary mass against the selection intensity alpha (finite-alpha "
+                      "chains); the ranking uses the infinite-alpha limit.")
+    agreement = rated.agreement
+    if len(agreement):
+        shown = tables.display(agreement.assign(rating=agreement["rating"].map(lambda n: titles.get(n, n))), {},
+                               ["rating", "decided", "contradicted", "which"])
+        report.table("ratings_agreement", "Ratings against the head-to-head comparisons", shown, agreement,
+                     "Decided: head-to-head comparisons of normal algorithms whose 95% interval excludes 0.5; "
+                     "contradicted: those the rating's algorithm-level order reverses.")
+    found = aggregates(scenarios, settings.seed)
+    if len(found.metrics):
+        report.table("aggregates", "Aggregates across scenarios (rliable's metrics)",
+                     tables.display(found.metrics.assign(algo=found.metrics["algo"]),
+                                    {"value": "Value [95% CI]"}, ["metric", "runs", "tasks"]), found.metrics,
+                     "On each normal run's normalised score (Figure 2's scale, against the trained adversaries); "
+                     "stratified bootstrap intervals. Optimality gap: lower is better.")
+    if len(found.improvement):
+        report.table("aggregate_improvement", "Probability of improvement across scenarios",
+                     tables.display(found.improvement, {"probability": "P(X > Y) [95% CI]"}, ["tasks"]),
+                     found.improvement, "rliable's P(X > Y) over runs' normalised scores, averaged over scenarios.")
+    if len(found.profiles):
+        report.figure(figures.performance_profiles(found.profiles, report.out / "performance_profiles"),
+                      "Performance profiles", "The share of each algorithm's runs (over all scenarios) whose "
+                      f"normalised score exceeds tau, with {CONFIDENCE:.0%} stratified-bootstrap bands.")
+    return rated
+
+
+def rating_rules(settings: RatingSettings) -> str:
+    return (f"Intervals: {CONFIDENCE:.0%} jackknife t intervals (the report's machinery): each training run deleted "
+            f"in turn within its algorithm, and each of {settings.blocks} configuration blocks; at the team level "
+            "only the blocks (clipped to a rating's range). Rank stability: "
+            f"{settings.resamples} bootstrap draws of runs within algorithm and of configuration blocks "
+            f"(seed {settings.seed}). A game made of cell means (a cross-play's matrix.csv) has one configuration "
+            "block: nothing to resample at the team level.")
+
+
+def write_ratings(paths: list[Path], out: Path, settings: RatingSettings | None = None,
+                  allow_mixed: bool = False, report_settings: ReportSettings | None = None
+                  ) -> tuple[Ratings, list[Path]]:
+    """`arena rate`: the ratings section alone (tables, figures and RATINGS.md) of the cross-play runs at
+    `paths` (a folder with only a cross-play's matrix.csv counts, as cell means), with disruption runs among
+    them for exploitability; ReportError before anything is written for runs without cross-play results."""
+    results = load_crossplay(paths, allow_mixed)
+    check_directory(out)
+    report_settings = report_settings or ReportSettings()
+    assert results.episodes is not None
+    with output_folder(out):
+        report = Report(out, report_settings)
+        rated = ratings_section(report, results, by_scenario(results.episodes, report_settings.pairs), settings)
+        write_text(out / "RATINGS.md", "# Ratings\n\n" + "\n".join(report.sections))
+    return rated, [*report.files, out / "RATINGS.md"]
 
 
 def disruption_section(report: Report, curves: pd.DataFrame | None, final: pd.DataFrame | None) -> None:
@@ -304,6 +399,7 @@ def _write(results: Results, report: Report, scenarios: Mapping[str, ScenarioRun
     out, settings = report.out, report.settings
     if results.episodes is not None:
         crossplay_section(report, results.episodes, scenarios)
+        ratings_section(report, results, scenarios)
     if results.curves is not None or results.final is not None:
         disruption_section(report, results.curves, results.final)
     if replays and results.episodes is not None:

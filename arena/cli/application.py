@@ -22,6 +22,8 @@ configs_app = typer.Typer(no_args_is_help=True, help="The fixed 2500-configurati
 app.add_typer(configs_app, name="configs")
 zoo_app = typer.Typer(no_args_is_help=True, help="The shipped model zoo (agents/zoo): build it, verify it, list it.")
 app.add_typer(zoo_app, name="zoo")
+export_app = typer.Typer(no_args_is_help=True, help="Results in the formats of the field's tools.")
+app.add_typer(export_app, name="export")
 
 EnvsOption = Annotated[
     str, typer.Option("--envs", help="'all' or a comma-separated list of scenario names or mpe2 ids.")]
@@ -36,6 +38,7 @@ TRAIN_CONFIG, HYPERPARAMETERS = "agents.training:TrainConfig", "agents.learner:H
 EVALUATION, DISRUPTION = "tournaments.evaluation:EvaluationSettings", "tournaments.disruption:DisruptSettings"
 EXECUTION = "tournaments.scheduling:Execution"
 REPORT = "results.report:ReportSettings"
+RATING = "results.ratings.population:RatingSettings"
 ZOO_PLAN = "tournaments.zoo_training:ZooPlan"
 ZooOption = Annotated[Path, typer.Option("--zoo", help="The zoo folder.", show_default="agents/zoo",
                                          default_factory=lambda: import_module("agents.model_zoo").ZOO_DIR)]

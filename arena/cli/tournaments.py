@@ -1,4 +1,5 @@
-"""`arena crossplay`, `arena disrupt` and `arena report`: the tournaments and the report of their runs."""
+"""`arena crossplay`, `arena disrupt`, `arena report`, `arena rate` and `arena export`: the tournaments, the
+report of their runs, the population's ratings and the exports for other tools."""
 
 from __future__ import annotations
 
@@ -12,11 +13,13 @@ from arena.cli.application import (
     EVALUATION,
     EXECUTION,
     HYPERPARAMETERS,
+    RATING,
     REPORT,
     EnvsOption,
     PopulationOption,
     ReportOption,
     app,
+    export_app,
     finish,
     interrupted,
     make_report,
@@ -111,6 +114,48 @@ def report(
 ) -> None:
     """Tables (CSV, Markdown, LaTeX), Figure-2/3 style plots (PNG, PDF) and REPORT.md from finished runs."""
     make_report(runs, out if out is not None else runs[0] / "report", allow_mixed, replays, settings)
+
+
+@app.command()
+@options_from(settings=Fields(RATING))
+def rate(
+    runs: Annotated[list[Path], typer.Argument(help="Cross-play runs (or a folder with a cross-play's matrix.csv "
+                                                    "alone: cell means), and disruption runs of the same teams "
+                                                    "for their exploitability.")],
+    out: Annotated[Path | None, typer.Option(help="Ratings folder (default: the first run's ratings/).")] = None,
+    allow_mixed: Annotated[bool, typer.Option(help="Rate runs made with different configuration sets or code "
+                                                   "versions together.")] = False,
+    *, settings: dict[str, Any],
+) -> None:
+    """Population ratings per scenario (alpha-Rank, Nash averaging, Elo, openskill) of teams and algorithms,
+    with intervals and rank stability, and rliable's aggregates across scenarios: tables, figures, RATINGS.md."""
+    from arena.display import print_frame
+    from results.ratings.population import RatingSettings
+    from results.report import write_ratings
+
+    target = out if out is not None else runs[0] / "ratings"
+    with one_line_errors():
+        rated, files = write_ratings(runs, target, RatingSettings(**settings), allow_mixed)
+    table = rated.table[rated.table["level"] == "algorithm"]
+    print_frame("Ratings per algorithm (rank 1 is the best of its role)",
+                table[["env", "rating", "role", "entity", "value", "rank", "rank_stability", "note"]].fillna(""))
+    typer.echo(f"ratings: {len(files)} files -> {target / 'RATINGS.md'}")
+
+
+@export_app.command("marl-eval")
+def export_marl_eval(
+    runs: Annotated[list[Path], typer.Argument(help="Cross-play runs (their population's training curves are "
+                                                    "read where they were trained), and training runs.")],
+    out: Annotated[Path, typer.Option(help="The JSON file.")] = Path("marl_eval.json"),
+    allow_mixed: Annotated[bool, typer.Option(help="Export runs made with different configuration sets or code "
+                                                   "versions together.")] = False,
+) -> None:
+    """marl-eval's JSON: per scenario, algorithm and run, the training curve and the cross-play returns."""
+    from results.exports import export_marl_eval as export
+
+    with one_line_errors():
+        path = export(runs, out, allow_mixed)
+    typer.echo(f"marl-eval results written to {path}")
 
 
 @app.command("export-episodes")

@@ -124,7 +124,7 @@ def _level(env: str, level: str, data: GameData, settings: RatingSettings) -> tu
                 rows.append({"env": env, "level": level, "rating": name, "role": role, "entity": full.names[role][i],
                              "algo": full.algos[role][i], "value": values[part][i], "value_low": low[i],
                              "value_high": high[i], "rank": ranks[i], "rank_stability": kept[i], "note": ""})
-        sweep = rating.details(full)
+        sweep = rating.details(full) if level == "algorithm" else pd.DataFrame()  # drawn per algorithm only
         if len(sweep):
             details.append(sweep.assign(env=env, level=level, rating=name))
     return rows, details
