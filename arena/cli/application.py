@@ -22,7 +22,8 @@ configs_app = typer.Typer(no_args_is_help=True, help="The fixed 2500-configurati
 app.add_typer(configs_app, name="configs")
 zoo_app = typer.Typer(no_args_is_help=True, help="The shipped model zoo (agents/zoo): build it, verify it, list it.")
 app.add_typer(zoo_app, name="zoo")
-export_app = typer.Typer(no_args_is_help=True, help="Results in the formats of the field's tools.")
+export_app = typer.Typer(no_args_is_help=True, help="Take the arena's teams (ONNX) and results (marl-eval's JSON) "
+                                                    "elsewhere.")
 app.add_typer(export_app, name="export")
 
 EnvsOption = Annotated[

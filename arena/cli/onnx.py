@@ -7,13 +7,11 @@ from typing import Annotated, Any
 
 import typer
 
-from arena.cli.application import app, one_line_errors
+from arena.cli.application import app, export_app, one_line_errors
 from arena.settings import options_from
 
 import_app = typer.Typer(no_args_is_help=True, help="Bring teams trained elsewhere into the arena as checkpoints.")
 app.add_typer(import_app, name="import")
-export_app = typer.Typer(no_args_is_help=True, help="Take the arena's teams elsewhere.")
-app.add_typer(export_app, name="export")
 IMPORT_SETTINGS = "agents.onnx_import:ImportSettings"
 
 

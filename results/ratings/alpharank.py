@@ -28,7 +28,7 @@ class AlphaRank(Rating):
     bounds = (0.0, 1.0)
 
     def undefined(self, game: Game) -> str | None:
-        return missing_payoffs(game)
+        return super().undefined(game) or missing_payoffs(game)
 
     @staticmethod
     def masses(game: Game, alpha: float | None) -> dict[str, np.ndarray]:
@@ -41,7 +41,7 @@ class AlphaRank(Rating):
                 pi = alpharank.compute(tables, m=POPULATION, alpha=alpha or 1.0, use_inf_alpha=alpha is None)[2]
         except ValueError:  # the chain has several stationary distributions at this alpha
             return {"normal": np.full(n, np.nan), "adversary": np.full(m, np.nan)}
-        joint = np.asarray(pi).reshape((n, m), order="F")  # OpenSpiel's profile id: the first population varies fastest
+        joint = np.asarray(pi).reshape((n, m))  # OpenSpiel's profiles: the last population's strategy varies fastest
         return {"normal": joint.sum(1), "adversary": joint.sum(0)}
 
     def rate(self, game: Game) -> dict[str, np.ndarray]:

@@ -69,10 +69,12 @@ class GameData:
         labels = {"normal": normal.normal, "adversary": normal.adversary}
         self.teams, self.algo, self.label = {}, {}, {}
         self.sums, self.counts, self.wins, self.draws = {}, {}, {}, {}
+        played = ~np.isnan(normal.values)  # every match has a normal return, whether the adversary's is known or not
+        played_in = {"normal": played.any((1, 2)), "adversary": played.any((0, 2))}
         for role in ROLES:
             values = own[role]
             present = ~np.isnan(values)
-            self.teams[role] = np.flatnonzero(present.any((1, 2)))  # the runs that play this role
+            self.teams[role] = np.flatnonzero(played_in[role])  # the runs that play this role
             self.algo[role], self.label[role] = labels[role]["algo"], labels[role]["checkpoint"]
             self.sums[role] = np.add.reduceat(np.where(present, values, 0.0), self.starts, axis=-1)
             self.counts[role] = np.add.reduceat(present.astype(np.float64), self.starts, axis=-1)

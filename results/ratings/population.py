@@ -39,7 +39,7 @@ COLUMNS = ["env", "level", "rating", "role", "entity", "algo", "value", "value_l
 class RatingSettings:
     """How ratings are resampled; every field is an `arena rate` flag."""
 
-    blocks: int = setting(10, "Configuration blocks: the configurations are cut into this many contiguous "
+    blocks: int = setting(5, "Configuration blocks: the configurations are cut into this many contiguous "
                               "blocks, the units the jackknife deletes and the bootstrap draws (and openskill's "
                               "matches).")
     resamples: int = setting(20, "Bootstrap draws for the rank stability.")
