@@ -10,8 +10,8 @@ Metrics, per algorithm, over its runs' scores on every task: the interquartile m
 of all its scores), the mean and the median of the per-task mean scores, the optimality gap (1 minus the mean
 of the scores capped at 1), the probability of improvement P(X > Y) (per task, the share of (X run, Y run) pairs
 where X scores higher, ties half, which is Mann-Whitney U over the pairs; averaged over tasks), and the
-performance profile (the share of scores above tau). Intervals: rliable's stratified bootstrap (runs drawn with replacement within each task,
-`BOOTSTRAP` draws, percentile 95%).
+performance profile (the share of scores above tau). Intervals: rliable's stratified bootstrap (runs drawn
+with replacement within each task, `BOOTSTRAP` draws, percentile 95%).
 
 rliable itself is not a dependency: rliable 1.2.0 requires arch < 8, and arch 7.x fails to import beside pandas
 3 (which this project's `pandas>=2.1` resolves to); its metrics are the few numpy lines below, tested on the

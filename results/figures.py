@@ -528,7 +528,7 @@ def draw_performance_profiles(profiles: pd.DataFrame) -> Figure:
     with mpl.rc_context(RC):
         figure = Figure(figsize=(COLUMN_WIDTH, 2.2), layout="constrained")
         axes = figure.subplots()
-        for slot, algorithm in enumerate(algorithms):
+        for algorithm in algorithms:
             part = frame[frame["algo"] == algorithm].sort_values("tau")
             look = style(algorithm, algorithms)
             axes.fill_between(part["tau"], part["low"], part["high"], color=look["color"], alpha=0.2, linewidth=0,

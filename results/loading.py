@@ -239,7 +239,8 @@ def load_crossplay(paths: list[Path], allow_mixed: bool = False) -> Results:
     """`load_results`, where a folder holding only a cross-play's matrix.csv counts as a cross-play run of cell
     means (`matrix_episodes`); ReportError if no cross-play results are among `paths`, or if cell means and
     per-episode results are mixed."""
-    matrices = [Path(p) for p in paths if Path(p).is_dir() and run_kind(Path(p)) is None and (Path(p) / MATRIX).is_file()]
+    matrices = [Path(p) for p in paths
+                if Path(p).is_dir() and run_kind(Path(p)) is None and (Path(p) / MATRIX).is_file()]
     others = [Path(p) for p in paths if Path(p) not in matrices]
     results = load_results(others, allow_mixed) if others else Results()
     if matrices:

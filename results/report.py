@@ -180,8 +180,8 @@ def ratings_section(report: Report, results: Results, scenarios: Mapping[str, Sc
              "rank stability from the configuration blocks alone (a checkpoint is a fixed object).")):
         part = table[table["level"] == level].drop(columns="level").reset_index(drop=True)
         shown = tables.display(part, {"value": "Rating [95% CI]"}, counts).assign(
-            Rating=part["rating"], Role=part["role"], Team=part["entity"].fillna("").map(
-                lambda e: algorithm_label(e) if level == "algorithm" else e), Note=part["note"])
+            Rating=part["rating"], Role=part["role"], Note=part["note"],
+            Team=part["entity"].fillna("").map(algorithm_label) if level == "algorithm" else part["entity"])
         shown = shown[["Scenario", "Rating", "Role", "Team", "Rating [95% CI]", *counts[:1],
                        *[c.replace("_", " ") for c in counts[1:]], "Note"]].rename(columns={"rank": "Rank"})
         report.table(name, title, shown, part, note)

@@ -101,7 +101,7 @@ def test_openspiel_gives_the_same_ratings_on_the_record_matrix(env) -> None:
     data, _ = _record_game(env)
     game = data.game("team")
     normal, adversary = game.payoffs["normal"], game.payoffs["adversary"]
-    (agents, tasks), (normal_score, adversary_score) = nash_averaging.nash_averaging_avt_matrix(normal)
+    _, (normal_score, adversary_score) = nash_averaging.nash_averaging_avt_matrix(normal)
     ours = RATINGS["nash"].rate(game)
     # both solve the same convex program; the solvers stop within about 1e-7 of its optimum
     assert ours["normal"] == pytest.approx(np.ravel(normal_score), abs=1e-5)

@@ -33,11 +33,17 @@ def _program(n: int, m: int) -> tuple[cp.Problem, cp.Parameter, cp.Variable, cp.
 
 def max_entropy_nash(scores: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The maximum-entropy Nash (agents' mixture, tasks' mixture) of the agent-versus-task game of `scores`
-    (agents x tasks, already normalised)."""
+    (agents x tasks, already normalised); NaN where no solver finds it."""
     problem, parameter, x, y = _program(*scores.shape)
     parameter.value = scores
-    problem.solve()
-    return np.clip(x.value, 0.0, None), np.clip(y.value, 0.0, None)
+    for solver in (cp.CLARABEL, cp.SCS):  # Clarabel, cvxpy's default here, fails on some degenerate games
+        try:
+            problem.solve(solver=solver)
+        except cp.error.SolverError:
+            continue
+        if problem.status in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) and x.value is not None and y.value is not None:
+            return np.clip(x.value, 0.0, None), np.clip(y.value, 0.0, None)
+    return np.full(scores.shape[0], np.nan), np.full(scores.shape[1], np.nan)
 
 
 def normalised(scores: np.ndarray) -> np.ndarray:

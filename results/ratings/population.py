@@ -42,7 +42,7 @@ class RatingSettings:
     blocks: int = setting(5, "Configuration blocks: the configurations are cut into this many contiguous "
                               "blocks, the units the jackknife deletes and the bootstrap draws (and openskill's "
                               "matches).")
-    resamples: int = setting(20, "Bootstrap draws for the rank stability.")
+    resamples: int = setting(10, "Bootstrap draws for the rank stability.")
     seed: int = setting(0, "Seed of the bootstrap draws.")
 
     def __post_init__(self) -> None:
