@@ -184,3 +184,19 @@ def test_arena_rate_and_export_on_the_command_line(tmp_path) -> None:
     (tmp_path / "nothing").mkdir()
     done = runner.invoke(app, ["rate", str(tmp_path / "nothing")])
     assert done.exit_code == 1 and "no cross-play" in done.output and len(done.output.strip().splitlines()) == 1
+
+
+def test_the_algorithm_game_holds_the_cross_play_matrix_cells() -> None:
+    from results import tables
+    from tests.test_tables import PAPER, synthetic_episodes
+
+    episodes = synthetic_episodes(PAPER, noise=1.0)
+    games = episodes[episodes.env == "predator-prey"]
+    runs = ScenarioRuns(games)
+    game = GameData(runs, ScenarioRuns(games, value="adversary_reward"), 5).game("algorithm")
+    matrix = tables.crossplay_matrix({"predator-prey": runs}).set_index(["normal_algo", "adversary_algo"])
+    for i, normal in enumerate(game.names["normal"]):
+        for j, adversary in enumerate(game.names["adversary"]):
+            # the same cross-run pairs as the report's cells; sums in another order agree to rounding
+            assert game.payoffs["normal"][i, j] == pytest.approx(matrix.loc[(normal, adversary), "normal_reward"],
+                                                                 rel=1e-12)
