@@ -57,7 +57,7 @@ class Ratings:
     agreement: pd.DataFrame  # per scenario and rating: its normal-role order against the decided head-to-heads
 
 
-TIE = 1e-9  # values this close, relative to the largest, share a rank (solvers and float sums differ below it)
+TIE = 1e-6  # values this close, relative to the largest, share a rank (the convex solvers stop about 1e-7 short)
 
 
 def _ranks(values: np.ndarray) -> np.ndarray:
