@@ -43,6 +43,8 @@ STYLE_CYCLE: list[dict[str, Any]] = [
 def algorithm_label(name: str) -> str:
     """'m3ddpg' -> 'Minimax', 'maddpg' -> 'MA', 'ddpg' -> 'DDPG', 'm3ddpg@0.1' -> 'Minimax@0.1' (one alpha of
     several, `results.alpha_sensitivity`); any other name as given."""
+    if not isinstance(name, str):  # a missing label (NaN) in a table column stays missing
+        return name
     base, at, rest = name.partition("@")
     return ALGORITHM_LABELS.get(base, base) + at + rest
 
