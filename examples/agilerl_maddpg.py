@@ -33,7 +33,8 @@ def main() -> None:
     args = parser.parse_args()
 
     torch.manual_seed(args.seed)
-    env = AsyncPettingZooVecEnv([lambda: to_pettingzoo(args.env) for _ in range(args.num_envs)])
+    env = AsyncPettingZooVecEnv([lambda: to_pettingzoo(args.env, continuous_actions=True)
+                                 for _ in range(args.num_envs)])
     agents = env.possible_agents
     agent = MADDPG([env.single_observation_space(a) for a in agents],
                    [env.single_action_space(a) for a in agents], agent_ids=agents, batch_size=256, learn_step=100,

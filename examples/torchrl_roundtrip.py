@@ -39,8 +39,8 @@ def environment(name: str, seed: int) -> tuple[PettingZooWrapper, dict[str, list
     spec = get(name)
     groups = {"normal": list(spec.normal_team), "adversary": list(spec.adversary_team)}
     # the arena's side agents share one observation width per group in TorchRL only if their sizes agree
-    env = PettingZooWrapper(env=to_pettingzoo(name, seed=seed), group_map=groups, use_mask=False,
-                            categorical_actions=False, done_on_any=False, seed=seed)
+    env = PettingZooWrapper(env=to_pettingzoo(name, seed=seed, continuous_actions=True), group_map=groups,
+                            use_mask=False, categorical_actions=False, done_on_any=False, seed=seed)
     return env, groups
 
 

@@ -16,9 +16,9 @@ EnvLogger.warn_action_out_of_bound = staticmethod(lambda *args, **kwargs: None)
 def rollout(env, configs: ConfigSet, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
     """Run each configuration for actions.shape[1] steps in an mpe2 ParallelEnv, never re-synchronising.
 
-    actions: (N, T, agents, act_dim) float64. Returns the float64 observations each agent's scenario computes
-    ((N, T + 1) arrays per agent, as a list in agent order), the rewards (N, T, agents) and the float32
-    observations mpe2 returns, stacked like the float64 ones.
+    actions: (N, T, agents, act_dim) float64, or (N, T, agents) int64 for discrete actions. Returns the float64
+    observations each agent's scenario computes ((N, T + 1) arrays per agent, as a list in agent order), the
+    rewards (N, T, agents) and the float32 observations mpe2 returns, stacked like the float64 ones.
     """
     agents = env.possible_agents
     n, steps = actions.shape[:2]
@@ -49,8 +49,9 @@ def engine_rollout(env, configs: ConfigSet, actions: np.ndarray) -> tuple[list[n
     obs = env.reset(configs)
     observations = [[obs[agent].double().numpy()] for agent in env.agents]
     rewards = []
+    dtype = env.dtype if env.continuous_actions else torch.int64
     for t in range(actions.shape[1]):
-        step = env.step(torch.as_tensor(actions[:, t], dtype=env.dtype))
+        step = env.step(torch.as_tensor(actions[:, t], dtype=dtype))
         for k, agent in enumerate(env.agents):
             observations[k].append(step.obs[agent].double().numpy())
         rewards.append(np.stack([step.rewards[agent].double().numpy() for agent in env.agents], -1))

@@ -28,7 +28,8 @@ def torchrl_env(env):
 def test_torchrl_specs_and_state_are_mpe2s(name: str) -> None:
     from torchrl.envs.utils import check_env_specs
 
-    ours, theirs = torchrl_env(to_pettingzoo(name, seed=0)), torchrl_env(mpe2_env(name))
+    ours = torchrl_env(to_pettingzoo(name, seed=0))  # both at mpe2's defaults: discrete actions
+    theirs = torchrl_env(mpe2_env(name, continuous_actions=False))
     check_env_specs(ours)
     assert ours.group_map == theirs.group_map
     for spec in ("full_observation_spec", "full_action_spec", "full_reward_spec", "full_done_spec"):
@@ -38,7 +39,8 @@ def test_torchrl_specs_and_state_are_mpe2s(name: str) -> None:
 
 def test_torchrl_seeded_episode_is_mpe2s() -> None:
     """The same seed and the same actions through TorchRL: every state, reward and done flag as mpe2's."""
-    ours, theirs = torchrl_env(to_pettingzoo("predator-prey")), torchrl_env(mpe2_env("predator-prey"))
+    ours = torchrl_env(to_pettingzoo("predator-prey", continuous_actions=True))
+    theirs = torchrl_env(mpe2_env("predator-prey"))
     for env in (ours, theirs):
         env.set_seed(7)
     a, b = ours.reset(), theirs.reset()

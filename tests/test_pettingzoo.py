@@ -25,7 +25,7 @@ def test_parallel_api(name: str) -> None:
 
 @pytest.mark.parametrize("name", NAMES)
 def test_view_follows_mpe2(name: str) -> None:
-    view, reference = to_pettingzoo(name), mpe2_env(name)
+    view, reference = to_pettingzoo(name, continuous_actions=True), mpe2_env(name)
     configs = load(name)
     rng = np.random.default_rng(0)
     obs, _ = view.reset(options={"configs": configs[42]})
@@ -62,7 +62,7 @@ SEEDS = range(0, 3000, 15)  # 200 seeds per scenario, spread over and beyond the
 @pytest.mark.parametrize("name", NAMES)
 def test_state_follows_mpe2(name: str) -> None:
     """state() and state_space as mpe2's SimpleEnv defines them, over whole episodes under the same actions."""
-    view, reference = to_pettingzoo(name), mpe2_env(name)
+    view, reference = to_pettingzoo(name, continuous_actions=True), mpe2_env(name)
     space, expected_space = view.state_space, reference.state_space
     assert (space.shape, space.dtype) == (expected_space.shape, expected_space.dtype)
     np.testing.assert_array_equal(space.low, expected_space.low)
@@ -85,7 +85,7 @@ def test_state_follows_mpe2(name: str) -> None:
 @pytest.mark.parametrize("name", NAMES)
 def test_seeded_reset_is_mpe2s_world(name: str) -> None:
     """reset(seed=s) draws mpe2's world for s, and unseeded resets after it continue mpe2's stream."""
-    view, reference = to_pettingzoo(name), mpe2_env(name)
+    view, reference = to_pettingzoo(name, continuous_actions=True), mpe2_env(name)
     for seed in SEEDS:  # bit for bit: a reset's observations are positions, their differences and constants (no
         # velocity yet), which IEEE arithmetic rounds the same on every CPU
         obs, _ = view.reset(seed=seed)
@@ -109,7 +109,7 @@ def test_seeded_reset_is_mpe2s_world(name: str) -> None:
 
 @pytest.mark.parametrize("name", NAMES)
 def test_seeded_episode_follows_mpe2(name: str) -> None:
-    view, reference = to_pettingzoo(name), mpe2_env(name)
+    view, reference = to_pettingzoo(name, continuous_actions=True), mpe2_env(name)
     rng = np.random.default_rng(2)
     obs, _ = view.reset(seed=123)
     expected, _ = reference.reset(seed=123)
@@ -177,7 +177,8 @@ def test_unseeded_resets_ignore_torch_generator() -> None:
 @pytest.mark.parametrize("name", NAMES)
 def test_frames_are_mpe2s(name: str) -> None:
     """rgb_array frames of a seeded episode against mpe2's own (measured: no pixel differs)."""
-    view, reference = to_pettingzoo(name, render_mode="rgb_array"), mpe2_env(name, render_mode="rgb_array")
+    view, reference = to_pettingzoo(name, render_mode="rgb_array", continuous_actions=True), \
+        mpe2_env(name, render_mode="rgb_array")
     assert view.metadata["render_modes"] == reference.metadata["render_modes"]
     assert view.metadata["render_fps"] == reference.metadata["render_fps"]
     rng = np.random.default_rng(3)

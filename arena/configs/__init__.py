@@ -8,6 +8,7 @@ sha256 of its content, checked on every load; ``arena configs verify`` regenerat
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 from dataclasses import dataclass
@@ -18,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from arena.array_files import ArrayFileError, read_npz, write_npz
-from arena.scenarios import canonical_name, get
+from arena.scenarios import canonical_name, spec_with
 
 SET_SIZE = 2500
 FIELDS = ("agent_pos", "landmark_pos", "goal", "key", "index")
@@ -37,7 +38,8 @@ class ConfigSet:
     """N start configurations of one scenario as read-only numpy arrays.
 
     ``index`` holds each configuration's id in the full set (its mpe2 seed), so a subset keeps its identity.
-    Indexing by an integer, slice or integer array gives another ConfigSet.
+    Indexing by an integer, slice or integer array gives another ConfigSet. ``sizes`` are mpe2's size parameters
+    of the worlds where they differ from its defaults (the shipped sets have none).
     """
 
     scenario: str
@@ -46,10 +48,15 @@ class ConfigSet:
     goal: np.ndarray  # (N,) int64, -1 where the scenario has no goal
     key: np.ndarray  # (N,) int64, -1 where the scenario has no key
     index: np.ndarray  # (N,) int64
+    sizes: tuple[tuple[str, int], ...] = dataclasses.field(default=(), kw_only=True)
 
     def __post_init__(self) -> None:
-        spec = get(self.scenario)
+        try:
+            spec = spec_with(self.scenario, dict(self.sizes))
+        except ValueError as error:
+            raise ConfigSetError(f"configurations: {error}") from None
         object.__setattr__(self, "scenario", spec.name)
+        object.__setattr__(self, "sizes", spec.sizes)
         n = np.shape(self.index)[0] if np.ndim(self.index) == 1 else -1  # -1: no shape matches, the check says so
         shapes = {
             "agent_pos": ((n, spec.num_agents, 2), np.float64),
@@ -86,15 +93,20 @@ class ConfigSet:
             item = np.asarray(item)
             if item.dtype == bool or not np.issubdtype(item.dtype, np.integer):
                 raise TypeError("index a ConfigSet with an integer, a slice or an integer array")
-        return ConfigSet(self.scenario, *(getattr(self, field)[item] for field in FIELDS))
+        return ConfigSet(self.scenario, self.agent_pos[item], self.landmark_pos[item], self.goal[item], self.key[item],
+                         self.index[item], sizes=self.sizes)
 
     def __repr__(self) -> str:
-        return f"ConfigSet({self.scenario!r}, n={len(self)}, sha256={self.sha256[:12]}...)"
+        sizes = "".join(f", {key}={value}" for key, value in self.sizes)
+        return f"ConfigSet({self.scenario!r}, n={len(self)}{sizes}, sha256={self.sha256[:12]}...)"
 
     @cached_property
     def sha256(self) -> str:
-        """Hash of the scenario name and every field's dtype, shape and little-endian bytes."""
+        """Hash of the scenario name, its sizes away from mpe2's defaults, and every field's dtype, shape and
+        little-endian bytes."""
         digest = hashlib.sha256(self.scenario.encode())
+        if self.sizes:  # absent at the defaults, so the shipped sets' hashes stand
+            digest.update(f"|sizes|{self.sizes}".encode())
         for field in FIELDS:
             value = np.ascontiguousarray(getattr(self, field))
             value = value.astype(value.dtype.newbyteorder("<"), copy=False)
@@ -103,6 +115,9 @@ class ConfigSet:
         return digest.hexdigest()
 
     def save(self, path: Path) -> None:
+        if self.sizes:  # a file holds the arrays only, and reads back at the default sizes
+            raise ConfigSetError(f"{path}: only configurations at mpe2's default sizes are saved; these have "
+                                 f"{dict(self.sizes)}")
         write_npz(path, {field: getattr(self, field) for field in FIELDS}, compressed=True)
 
 
@@ -136,7 +151,7 @@ def read(path: Path, scenario: str) -> ConfigSet:
     if missing:
         raise ConfigSetError(f"{path}: missing arrays {', '.join(missing)}")
     try:
-        return ConfigSet(scenario, **{field: arrays[field] for field in FIELDS})
+        return ConfigSet(scenario, *(arrays[field] for field in FIELDS))
     except ConfigSetError as error:
         raise ConfigSetError(f"{path}: {error}") from None
 

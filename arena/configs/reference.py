@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import importlib
 import json
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -18,10 +18,13 @@ from arena.configs import FIELDS, MANIFEST, SET_SIZE, ConfigSet, data_dir
 from arena.scenarios import NAMES, get
 
 
-def mpe2_env(name: str, max_cycles: int = 25, render_mode: str | None = None) -> Any:
-    """mpe2's PettingZoo ParallelEnv for a scenario, with continuous actions as the paper uses."""
+def mpe2_env(name: str, max_cycles: int = 25, render_mode: str | None = None, continuous_actions: bool = True,
+             dynamic_rescaling: bool = True, parameters: Mapping[str, float] | None = None) -> Any:
+    """mpe2's PettingZoo ParallelEnv for a scenario, by default with continuous actions as the paper uses;
+    `parameters` are mpe2's scenario parameters (e.g. {"num_good": 2})."""
     module = importlib.import_module(get(name).mpe2_module)
-    return module.parallel_env(continuous_actions=True, max_cycles=max_cycles, render_mode=render_mode)
+    return module.parallel_env(continuous_actions=continuous_actions, max_cycles=max_cycles,
+                               render_mode=render_mode, dynamic_rescaling=dynamic_rescaling, **(parameters or {}))
 
 
 def _identity_index(items: list[Any], target: Any) -> int:
@@ -45,16 +48,17 @@ def read_world(env: Any, name: str) -> dict[str, np.ndarray | np.int64]:
     }
 
 
-def generate(name: str, count: int = SET_SIZE, start: int = 0) -> ConfigSet:
-    """Configurations start..start+count-1: configuration i is what mpe2's `reset(seed=i)` draws."""
-    env = mpe2_env(name)
+def generate(name: str, count: int = SET_SIZE, start: int = 0, sizes: Mapping[str, int] | None = None) -> ConfigSet:
+    """Configurations start..start+count-1: configuration i is what mpe2's `reset(seed=i)` draws (at `sizes`)."""
+    env = mpe2_env(name, parameters=sizes)
     rows = []
     for seed in range(start, start + count):
         env.reset(seed=seed)
         rows.append(read_world(env, name))
     env.close()
     stacked = {field: np.stack([row[field] for row in rows]) for field in FIELDS if field != "index"}
-    return ConfigSet(get(name).name, index=np.arange(start, start + count, dtype=np.int64), **stacked)
+    return ConfigSet(get(name).name, index=np.arange(start, start + count, dtype=np.int64),
+                     sizes=tuple((sizes or {}).items()), **stacked)
 
 
 def impose(env: Any, configs: ConfigSet, i: int = 0) -> dict[str, np.ndarray]:

@@ -4,9 +4,12 @@
 >>> obs = env.reset(load("predator-prey")[:64])
 >>> obs, rewards, terminated, truncated = env.step(actions)
 
-Semantics are mpe2 1.1.x with ``continuous_actions=True`` and ``max_cycles=25`` (profile ``mpe2``) or the 2018
-MPE (profile ``mpe-2018``). Episodes all last `max_cycles` steps and end by truncation, so the whole batch
-resets together; stepping an ended batch is an error.
+Semantics are mpe2 1.1.x (profile ``mpe2``) or the 2018 MPE (profile ``mpe-2018``), with mpe2's constructor
+parameters: ``max_cycles`` (25), ``continuous_actions`` (here True, the paper's; False takes Discrete actions,
+integer tensors of shape (B,), which mpe2 maps to the one-hot Box action) and the scenario's size parameters
+(``num_good``, ``num_adversaries``, ``num_obstacles`` in predator-prey, ``N`` in physical deception). Episodes
+all last `max_cycles` steps and end by truncation, so the whole batch resets together; stepping an ended batch
+is an error.
 """
 
 from __future__ import annotations
@@ -20,13 +23,16 @@ from torch import Tensor
 
 from arena.physics import Physics
 from arena.profiles import Profile, get_profile
-from arena.scenarios import RULES, ScenarioSpec, WorldState, canonical_name
+from arena.scenarios import RULES, ScenarioSpec, WorldState, canonical_name, parameters, spec_with
 
 if TYPE_CHECKING:
     from arena.configs import ConfigSet
     from arena.envs.pettingzoo_view import PettingZooView
 
 MAX_CYCLES = 25
+# the 2018 world reads a Box action's movement with the opposite sign (arena.profiles), so there discrete action k
+# is the one-hot whose movement is mpe2's k: 1 -x, 2 +x, 3 -y, 4 +y (as the 2018 MPE's discrete_action_input)
+MOVES_2018 = (0, 2, 1, 4, 3)
 
 
 class Step(NamedTuple):
@@ -45,7 +51,8 @@ class BatchedEnv:
 
     def __init__(self, scenario: str, num_envs: int, profile: str | Profile = "mpe2",
                  dtype: torch.dtype = torch.float32, device: str | torch.device = "cpu",
-                 seed: int | Sequence[int] | None = None, max_cycles: int = MAX_CYCLES, compile: bool = False) -> None:
+                 seed: int | Sequence[int] | None = None, max_cycles: int = MAX_CYCLES, compile: bool = False,
+                 continuous_actions: bool = True, parameters: Mapping[str, float] | None = None) -> None:
         if not isinstance(num_envs, int) or num_envs < 1:
             raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
         seeds = [seed] if seed is None or isinstance(seed, int) else list(seed)
@@ -55,14 +62,19 @@ class BatchedEnv:
             raise ValueError(f"dtype must be torch.float32 or torch.float64, got {dtype}")
         if not isinstance(max_cycles, int) or max_cycles < 1:
             raise ValueError(f"max_cycles must be a positive integer, got {max_cycles!r}")
-        rules = RULES[canonical_name(scenario)]
-        self.spec: ScenarioSpec = rules.spec
+        if not isinstance(continuous_actions, bool):
+            raise ValueError(f"continuous_actions must be True or False, got {continuous_actions!r}")
+        self.spec: ScenarioSpec = spec_with(scenario, parameters or {})
         self.profile = get_profile(profile)
         self.num_envs = num_envs
         self.dtype = dtype
         self.device = torch.device(device)
         self.max_cycles = max_cycles
-        self.rules = rules(self.profile, dtype, self.device)
+        self.rules = RULES[self.spec.name](self.spec, self.profile, dtype, self.device)
+        self.continuous_actions = continuous_actions
+        # discrete action k of every agent is row k: the Box action mpe2's _set_action makes of it
+        moves = MOVES_2018 if self.spec.bodies.movable and self.profile.action_sign < 0 else range(self.spec.act_dim)
+        self.discrete_actions = torch.eye(self.spec.act_dim, dtype=dtype, device=self.device)[list(moves)]
         self.physics = Physics(self.spec.bodies, self.profile, dtype, self.device, blocks=len(seeds))
         # unseeded envs take their seed from torch's global generator, so torch.manual_seed makes them repeatable.
         # Several seeds split the worlds into equal blocks, block r drawn from stream r: K runs' worlds as one env,
@@ -96,8 +108,11 @@ class BatchedEnv:
         return self.spec.name
 
     def __repr__(self) -> str:
+        sizes = "".join(f", {key}={value}" for key, value in self.spec.sizes)
+        if self.spec.local_ratio is not None:
+            sizes += f", local_ratio={self.spec.local_ratio}"
         return (f"BatchedEnv({self.name!r}, num_envs={self.num_envs}, profile={self.profile.name!r}, "
-                f"dtype={self.dtype}, device={self.device})")
+                f"dtype={self.dtype}, device={self.device}, continuous_actions={self.continuous_actions}{sizes})")
 
     # ---- reset ---------------------------------------------------------------------------------------------
 
@@ -144,6 +159,8 @@ class BatchedEnv:
                             f"{type(configs).__name__}")
         if configs.scenario != self.name:
             raise ValueError(f"these configurations belong to {configs.scenario}, not {self.name}")
+        if configs.sizes != self.spec.sizes:
+            raise ValueError(f"these configurations have sizes {dict(configs.sizes)}, this env {dict(self.spec.sizes)}")
         if len(configs) != self.num_envs:
             raise ValueError(f"reset() needs exactly num_envs={self.num_envs} configurations, got {len(configs)}")
 
@@ -170,14 +187,18 @@ class BatchedEnv:
     # ---- step ----------------------------------------------------------------------------------------------
 
     def step(self, actions: dict[str, Tensor] | Tensor) -> Step:
-        """Apply one action per agent in every world: a dict agent -> (B, act_dim), or a stacked (B, N, act_dim)."""
+        """Apply one action per agent in every world: a dict agent -> (B, act_dim), or a stacked (B, N, act_dim);
+        with discrete actions, integer tensors: a dict agent -> (B,), or a stacked (B, N)."""
         if self.state is None:
             raise RuntimeError("call reset() before step()")
         if self.t >= self.max_cycles:
             raise RuntimeError(f"the episode ended after {self.max_cycles} steps; call reset()")
-        state, obs, rewards, finite = self._transition(self.state, self.entity_major_actions(actions))
-        if not bool(finite.all()):  # checked on the result so the hot path has a single sync; state is kept
-            raise ValueError(f"action of {self.agents[int((~finite).nonzero()[0])]} contains NaN or infinity")
+        state, obs, rewards, valid = self._transition(self.state, self.entity_major_actions(actions))
+        if not bool(valid.all()):  # checked on the result so the hot path has a single sync; state is kept
+            agent = self.agents[int((~valid).nonzero()[0])]
+            if self.continuous_actions:
+                raise ValueError(f"action of {agent} contains NaN or infinity")
+            raise ValueError(f"action of {agent} is outside Discrete({self.spec.act_dim})")
         self.state = state
         self.t += 1
         terminated = torch.zeros(self.num_envs, dtype=torch.bool, device=self.device)
@@ -187,15 +208,21 @@ class BatchedEnv:
 
     def transition(self, state: WorldState,
                    actions: Tensor) -> tuple[WorldState, tuple[Tensor, ...], Tensor, Tensor]:
-        """The pure step: (state, actions (N, act_dim, B)) -> (next state, observations (B, obs_dim) per agent,
-        rewards (N, B), whether each agent's actions were all finite (N,)). `compile=True` compiles this."""
-        finite = torch.isfinite(actions).flatten(1).all(1)
-        if self.profile.clip_actions:  # mpe2's ClipOutOfBoundsWrapper
-            actions = actions.clamp(0.0, 1.0)
+        """The pure step: (state, actions (N, act_dim, B), or discrete (N, B)) -> (next state, observations
+        (B, obs_dim) per agent, rewards (N, B), whether each agent's actions were all finite, or all in the discrete
+        range (N,)). `compile=True` compiles this."""
+        if self.continuous_actions:
+            valid = torch.isfinite(actions).flatten(1).all(1)
+            if self.profile.clip_actions:  # mpe2's ClipOutOfBoundsWrapper
+                actions = actions.clamp(0.0, 1.0)
+        else:  # mpe2's AssertOutOfBoundsWrapper refuses what Discrete(act_dim) does not contain
+            count = self.spec.act_dim
+            valid = ((actions >= 0) & (actions < count)).all(1)
+            actions = self.discrete_actions[actions.clamp(0, count - 1)].permute(0, 2, 1)
         agent_pos, agent_vel = self.physics.step(state.agent_pos, state.agent_vel, state.landmark_pos, actions)
         comm = actions[:, -self.spec.dim_c:].contiguous() if self.spec.dim_c else state.comm
         state = state._replace(agent_pos=agent_pos, agent_vel=agent_vel, comm=comm)
-        return state, self.observe(state), self.rules.reward(state), finite
+        return state, self.observe(state), self.rules.reward(state), valid
 
     def observe(self, state: WorldState) -> tuple[Tensor, ...]:
         """Observations (B, obs_dim) per agent, in agent order, as contiguous tensors."""
@@ -203,15 +230,16 @@ class BatchedEnv:
 
     def entity_major_actions(self, actions: dict[str, Tensor] | Tensor) -> Tensor:
         """Check actions' agents, shapes, dtype and device (ValueError naming the agent) and lay them out as
-        (N, act_dim, B). Non-finite values are caught by `step`."""
-        shape = (self.num_envs, self.spec.act_dim)
+        (N, act_dim, B), or discrete ones as (N, B) int64. Non-finite or out-of-range values are caught by `step`."""
+        width = (self.spec.act_dim,) if self.continuous_actions else ()
+        shape = (self.num_envs, *width)
         if isinstance(actions, Tensor):
-            expected = (self.num_envs, self.spec.num_agents, self.spec.act_dim)
+            expected = (self.num_envs, self.spec.num_agents, *width)
             if tuple(actions.shape) != expected:
-                raise ValueError(f"stacked actions must have shape (num_envs, agents, act_dim) = {expected}, "
-                                 f"got {tuple(actions.shape)}")
+                layout = "(num_envs, agents, act_dim)" if width else "(num_envs, agents)"
+                raise ValueError(f"stacked actions must have shape {layout} = {expected}, got {tuple(actions.shape)}")
             self._check_tensor("stacked actions", actions)
-            laid_out = actions.permute(1, 2, 0)
+            laid_out = actions.permute(1, 2, 0) if width else actions.T
         elif isinstance(actions, dict):
             unknown = set(actions) - set(self.agents)
             if unknown:
@@ -225,15 +253,18 @@ class BatchedEnv:
                 if tuple(action.shape) != shape:
                     raise ValueError(f"action of {agent} has shape {tuple(action.shape)}, expected {shape}")
                 self._check_tensor(f"action of {agent}", action)
-            laid_out = torch.stack([actions[agent].T for agent in self.agents])
+            laid_out = torch.stack([actions[agent].T if width else actions[agent] for agent in self.agents])
         else:
             raise TypeError(f"actions must be a dict agent -> tensor or a stacked tensor, got "
                             f"{type(actions).__name__}")
-        return laid_out
+        return laid_out if width else laid_out.long()
 
     def _check_tensor(self, what: str, action: Tensor) -> None:
-        if action.dtype != self.dtype:
+        if self.continuous_actions and action.dtype != self.dtype:
             raise ValueError(f"{what} has dtype {action.dtype}, expected {self.dtype}")
+        if not self.continuous_actions and (action.dtype.is_floating_point or action.dtype.is_complex
+                                            or action.dtype == torch.bool):
+            raise ValueError(f"{what} has dtype {action.dtype}; discrete actions are integers")
         if action.device != self.device:
             raise ValueError(f"{what} is on {action.device}, expected {self.device}")
 
@@ -242,24 +273,51 @@ class BatchedEnv:
         return torch.stack([rewards[agent] for agent in self.normal_team]).mean(0)
 
 
+MAKE_KEYWORDS = ("num_envs", "profile", "dtype", "device", "seed", "compile", "max_cycles", "continuous_actions")
+VIEW_KEYWORDS = ("profile", "seed", "device", "render_mode", "max_cycles", "continuous_actions", "dynamic_rescaling")
+
+
+def _scenario_parameters(function: str, scenario: str, keywords: tuple[str, ...],
+                         given: Mapping[str, Any]) -> dict[str, float]:
+    """The keywords beyond `function`'s own, which must be the scenario's mpe2 parameters; one-line TypeError
+    listing the accepted ones otherwise."""
+    name = canonical_name(scenario)
+    accepted = parameters(name)
+    unknown = [key for key in given if key not in accepted]
+    if unknown:
+        own = f", and {name}'s {', '.join(accepted)}" if accepted else ""
+        raise TypeError(f"{function}() got an unexpected keyword argument {unknown[0]!r}; it accepts "
+                        f"{', '.join(keywords)}{own}")
+    return dict(given)
+
+
 def make(scenario: str, num_envs: int = 1, profile: str | Profile = "mpe2", dtype: torch.dtype = torch.float32,
-         device: str | torch.device = "cpu", seed: int | Sequence[int] | None = None,
-         compile: bool = False) -> BatchedEnv:
-    """A batched env of a scenario (canonical name or mpe2 id); see `BatchedEnv`."""
-    return BatchedEnv(scenario, num_envs, profile=profile, dtype=dtype, device=device, seed=seed, compile=compile)
+         device: str | torch.device = "cpu", seed: int | Sequence[int] | None = None, compile: bool = False,
+         max_cycles: int = MAX_CYCLES, continuous_actions: bool = True, **options: float) -> BatchedEnv:
+    """A batched env of a scenario (canonical name or mpe2 id); see `BatchedEnv`. Keywords beyond these are the
+    scenario's mpe2 parameters, e.g. ``make("predator-prey", num_good=2)``."""
+    return BatchedEnv(scenario, num_envs, profile=profile, dtype=dtype, device=device, seed=seed,
+                      max_cycles=max_cycles, compile=compile, continuous_actions=continuous_actions,
+                      parameters=_scenario_parameters("make", scenario, MAKE_KEYWORDS, options))
 
 
 def to_pettingzoo(scenario: str, profile: str | Profile = "mpe2", seed: int | None = None,
-                  device: str | torch.device = "cpu", render_mode: str | None = None) -> PettingZooView:
-    """A single-env PettingZoo ParallelEnv view of the batched engine, in float64 like mpe2's worlds.
+                  device: str | torch.device = "cpu", render_mode: str | None = None, max_cycles: int = MAX_CYCLES,
+                  continuous_actions: bool = False, dynamic_rescaling: bool = True,
+                  **options: float) -> PettingZooView:
+    """A single-env PettingZoo ParallelEnv view of the batched engine, in float64 like mpe2's worlds, taking
+    mpe2's constructor parameters with mpe2's defaults (Discrete actions, unlike `make`).
 
     `seed` seeds the view's own numpy stream of worlds (None: OS entropy, as mpe2's env); `reset(seed=s)` gives
-    mpe2's world for seed `s` whatever it is. `render_mode` is mpe2's ("rgb_array" or "human").
+    mpe2's world for seed `s` whatever it is. `render_mode` ("rgb_array" or "human") and `dynamic_rescaling`
+    are mpe2's; keywords beyond these are the scenario's mpe2 parameters.
     """
     from arena.envs.pettingzoo_view import PettingZooView
 
-    return PettingZooView(make(scenario, 1, profile=profile, dtype=torch.float64, device=device, seed=seed),
-                          seed=seed, render_mode=render_mode)
+    env = BatchedEnv(scenario, 1, profile=profile, dtype=torch.float64, device=device, seed=seed,
+                     max_cycles=max_cycles, continuous_actions=continuous_actions,
+                     parameters=_scenario_parameters("to_pettingzoo", scenario, VIEW_KEYWORDS, options))
+    return PettingZooView(env, seed=seed, render_mode=render_mode, dynamic_rescaling=dynamic_rescaling)
 
 
 __all__ = ["MAX_CYCLES", "BatchedEnv", "Step", "make", "to_pettingzoo"]

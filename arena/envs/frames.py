@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from arena.configs import ConfigSet
-from arena.scenarios import WorldState
+from arena.scenarios import ScenarioSpec, WorldState, get
 
 
 def camera_range(state: WorldState, index: int = 0) -> float:
@@ -22,20 +22,25 @@ def camera_range(state: WorldState, index: int = 0) -> float:
 
 
 class FrameDrawer:
-    def __init__(self, scenario: str, render_mode: str = "rgb_array") -> None:
+    def __init__(self, scenario: str | ScenarioSpec, render_mode: str = "rgb_array", continuous_actions: bool = True,
+                 dynamic_rescaling: bool = True) -> None:
+        """A drawer of a scenario's worlds (a spec: at its sizes); mpe2 writes a message as numbers with continuous
+        actions and as a letter without, and sizes entities by the zoom with `dynamic_rescaling`."""
         from arena.configs.reference import mpe2_env
 
-        self.scenario = scenario
-        self.env: Any = mpe2_env(scenario, render_mode=render_mode)
+        spec = self.spec = get(scenario) if isinstance(scenario, str) else scenario
+        self.env: Any = mpe2_env(spec.name, render_mode=render_mode, continuous_actions=continuous_actions,
+                                 dynamic_rescaling=dynamic_rescaling, parameters=dict(spec.sizes))
 
     def draw(self, state: WorldState, index: int, cam_range: float) -> np.ndarray | None:
         """World `index` of `state`: (700, 700, 3) uint8 in "rgb_array" mode; drawn in a window in "human"."""
         from arena.configs.reference import impose
 
         one = slice(index, index + 1)
-        world = ConfigSet(self.scenario, state.agent_pos[..., one].permute(2, 0, 1).double().cpu().numpy(),
+        world = ConfigSet(self.spec.name, state.agent_pos[..., one].permute(2, 0, 1).double().cpu().numpy(),
                           state.landmark_pos[..., one].permute(2, 0, 1).double().cpu().numpy(),
-                          state.goal[one].cpu().numpy(), state.key[one].cpu().numpy(), np.array([-1]))
+                          state.goal[one].cpu().numpy(), state.key[one].cpu().numpy(), np.array([-1]),
+                          sizes=self.spec.sizes)
         impose(self.env, world, 0)
         raw = self.env.unwrapped
         for agent, comm in zip(raw.world.agents, state.comm[..., index].cpu().numpy(), strict=True):

@@ -36,12 +36,18 @@ RENDER_MODES = ("human", "rgb_array")  # and 10 fps: mpe2's SimpleEnv.metadata
 
 
 class PettingZooView(ParallelEnv):
-    def __init__(self, env: BatchedEnv, seed: int | None = None, render_mode: str | None = None) -> None:
+    def __init__(self, env: BatchedEnv, seed: int | None = None, render_mode: str | None = None,
+                 dynamic_rescaling: bool = True) -> None:
         if env.num_envs != 1:
             raise ValueError("a PettingZoo view wraps a single world (num_envs=1)")
         if render_mode is not None and render_mode not in RENDER_MODES:
             raise ValueError(f"render_mode must be None or one of {list(RENDER_MODES)}, got {render_mode!r}")
+        if not isinstance(dynamic_rescaling, bool):
+            raise ValueError(f"dynamic_rescaling must be True or False, got {dynamic_rescaling!r}")
         self.env = env
+        self.max_cycles = env.max_cycles
+        self.continuous_actions = env.continuous_actions
+        self.dynamic_rescaling = dynamic_rescaling  # mpe2's: drawn sizes follow the camera's zoom
         self.metadata = {"render_modes": list(RENDER_MODES), "is_parallelizable": True, "render_fps": 10,
                          "name": f"arena-{env.name}"}
         self.possible_agents = list(env.agents)
@@ -80,15 +86,18 @@ class PettingZooView(ParallelEnv):
         r = spec.landmark_range
         landmark_pos = np.stack([rng.uniform(-r, r, 2) for _ in range(spec.num_landmarks)])
         return ConfigSet(spec.name, agent_pos[None], landmark_pos[None], np.array([goal]), np.array([key]),
-                         np.array([-1]))
+                         np.array([-1]), sizes=spec.sizes)
 
     @functools.cache  # noqa: B019 (one view per env; the API test wants the same object)
     def observation_space(self, agent: str) -> spaces.Box:
         return spaces.Box(-np.float32(np.inf), np.float32(np.inf), (self.env.obs_dims[agent],), dtype=np.float32)
 
     @functools.cache  # noqa: B019
-    def action_space(self, agent: str) -> spaces.Box:
-        return spaces.Box(0.0, 1.0, (self.env.act_dims[agent],), dtype=np.float32)
+    def action_space(self, agent: str) -> spaces.Box | spaces.Discrete:
+        """mpe2's: Box(0, 1, (act_dim,)) float32, or Discrete(act_dim) without continuous actions."""
+        if self.continuous_actions:
+            return spaces.Box(0.0, 1.0, (self.env.act_dims[agent],), dtype=np.float32)
+        return spaces.Discrete(self.env.act_dims[agent])
 
     def reset(self, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[dict, dict]:
         """mpe2's world for `seed`; without one, the next draw of the view's stream (options={"configs": c}
@@ -109,7 +118,7 @@ class PettingZooView(ParallelEnv):
         missing = [agent for agent in self.agents if agent not in actions]
         if missing:
             raise ValueError(f"no action for agent {missing[0]}")
-        batched = {agent: torch.as_tensor(np.asarray(actions[agent], dtype=np.float64), device=self.env.device)[None]
+        batched = {agent: torch.as_tensor(self._action(agent, actions[agent]), device=self.env.device)[None]
                    for agent in self.agents}
         step = self.env.step(batched)
         self._obs = self._numpy_obs(step.obs)
@@ -121,6 +130,15 @@ class PettingZooView(ParallelEnv):
         if truncated:
             self.agents = []
         return dict(self._obs), rewards, terminations, truncations, infos
+
+    def _action(self, agent: str, action: Any) -> np.ndarray:
+        if self.continuous_actions:
+            return np.asarray(action, dtype=np.float64)
+        index = np.asarray(action)
+        if index.shape != () or not np.issubdtype(index.dtype, np.integer):  # a float would truncate silently
+            raise ValueError(f"action of {agent} must be an integer of Discrete({self.env.act_dims[agent]}), "
+                             f"got {action!r}")
+        return index.astype(np.int64)
 
     def state(self) -> np.ndarray:
         """mpe2's global state: every agent's float32 observation, concatenated in `possible_agents` order."""
@@ -142,7 +160,8 @@ class PettingZooView(ParallelEnv):
         from arena.envs.frames import FrameDrawer
 
         if self._renderer is None:
-            self._renderer = FrameDrawer(self.env.name, self.render_mode)
+            self._renderer = FrameDrawer(self.env.spec, self.render_mode, self.continuous_actions,
+                                         self.dynamic_rescaling)
         return self._renderer.draw(self._state, 0, self._cam_range)
 
     def close(self) -> None:

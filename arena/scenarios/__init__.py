@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import dataclasses
+from collections.abc import Mapping
+
 from arena.scenarios import covert_communication, keep_away, physical_deception, predator_prey
 from arena.scenarios.base import Rules, ScenarioSpec, WorldState
 
@@ -37,6 +40,35 @@ def get(name: str) -> ScenarioSpec:
     return SCENARIOS[canonical_name(name)]
 
 
+def parameters(name: str) -> tuple[str, ...]:
+    """mpe2's scenario parameters a scenario takes: its sizes, and `local_ratio` where it has one."""
+    rules = RULES[canonical_name(name)]
+    return (*rules.sizes, *(("local_ratio",) if rules.spec.local_ratio is not None else ()))
+
+
+def spec_with(name: str, values: Mapping[str, float]) -> ScenarioSpec:
+    """A scenario's spec at some of mpe2's scenario parameters (the others at mpe2's defaults); ValueError naming
+    the parameter otherwise. Every size is at least 1 and `local_ratio` in [0, 1], as mpe2 asserts."""
+    rules = RULES[canonical_name(name)]
+    sizes: dict[str, int] = {}
+    for key, value in values.items():
+        if key not in parameters(name):
+            accepted = ", ".join(parameters(name)) or "none"
+            raise ValueError(f"{rules.spec.name} has no parameter {key!r}; its parameters: {accepted}")
+        if key == "local_ratio":
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 <= value <= 1:
+                raise ValueError(f"{rules.spec.name}: local_ratio must be a number in [0, 1], got {value!r}")
+        elif not isinstance(value, int) or isinstance(value, bool) or value < 1:
+            raise ValueError(f"{rules.spec.name}: {key} must be a positive integer, got {value!r}")
+        else:
+            sizes[key] = value
+    full = {**rules.sizes, **sizes}
+    spec = rules.spec if full == dict(rules.sizes) or rules.make_spec is None else rules.make_spec(**full)
+    if "local_ratio" in values and values["local_ratio"] != spec.local_ratio:
+        spec = dataclasses.replace(spec, local_ratio=float(values["local_ratio"]))
+    return spec
+
+
 def parse_list(names: str) -> list[str]:
     """`all` or a comma-separated list of scenario names or aliases, canonicalised, without repeats."""
     if names.strip() == "all":
@@ -48,4 +80,4 @@ def parse_list(names: str) -> list[str]:
 
 
 __all__ = ["ALIASES", "NAMES", "RULES", "SCENARIOS", "Rules", "ScenarioSpec", "WorldState", "canonical_name",
-           "get", "parse_list"]
+           "get", "parameters", "parse_list", "spec_with"]

@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import ClassVar, NamedTuple
 
 import torch
 from torch import Tensor
@@ -45,6 +46,8 @@ class ScenarioSpec:
     has_key: bool  # crypto: a key landmark is drawn second
     dim_c: int  # communication channel carried in the state (0: all silent)
     bodies: Bodies
+    sizes: tuple[tuple[str, int], ...] = ()  # mpe2's size parameters where they differ from its defaults
+    local_ratio: float | None = None  # mpe2's weight of an agent's own reward, where the scenario takes one
 
     @property
     def mpe2_module(self) -> str:
@@ -61,9 +64,13 @@ class ScenarioSpec:
 class Rules(ABC):
     """A scenario's observations and rewards as batched tensor functions of the world state."""
 
-    spec: ScenarioSpec
+    spec: ScenarioSpec  # the class's: at mpe2's default sizes; an instance's: at its own
+    sizes: ClassVar[Mapping[str, int]] = {}  # mpe2's size parameters (its constructor's names) and defaults
+    # the spec at every one of `sizes` (checked by the caller), where a scenario has any
+    make_spec: ClassVar[Callable[..., ScenarioSpec] | None] = None
 
-    def __init__(self, profile: Profile, dtype: torch.dtype, device: torch.device) -> None:
+    def __init__(self, spec: ScenarioSpec, profile: Profile, dtype: torch.dtype, device: torch.device) -> None:
+        self.spec = spec
         self.profile = profile
         self.dtype = dtype
         self.device = device
@@ -80,15 +87,16 @@ class Rules(ABC):
         """Rewards (N, B) of the state reached by a step, as mpe2's `Scenario.reward`."""
 
 
-def relative_to_others(pos: Tensor) -> Tensor:
-    """(N, 2, B) positions -> (N, N-1, 2, B): for each agent, every other agent's position minus its own, in order.
+def off_diagonal(pairs: Tensor) -> Tensor:
+    """(N, N, ...) -> (N, N-1, ...): row i without its entry i, in order, taken with reshapes so no index tensor
+    is needed."""
+    n, rest = pairs.shape[0], pairs.shape[2:]
+    return pairs.reshape(n * n, *rest)[1:].reshape(n - 1, n + 1, *rest)[:, :-1].reshape(n, n - 1, *rest)
 
-    The off-diagonal entries of the (N, N) difference matrix, taken with reshapes so no index tensor is needed.
-    """
-    n = pos.shape[0]
-    rel = pos[None] - pos[:, None]  # rel[i, j] = pos_j - pos_i
-    return rel.reshape(n * n, *pos.shape[1:])[1:].reshape(n - 1, n + 1, *pos.shape[1:])[:, :-1].reshape(
-        n, n - 1, *pos.shape[1:])
+
+def relative_to_others(pos: Tensor) -> Tensor:
+    """(N, 2, B) positions -> (N, N-1, 2, B): for each agent, every other agent's position minus its own, in order."""
+    return off_diagonal(pos[None] - pos[:, None])  # [i, j] = pos_j - pos_i
 
 
 def take(values: Tensor, index: Tensor) -> Tensor:

@@ -50,8 +50,8 @@ def squared_error_if_sent(message: Tensor, target: Tensor) -> Tensor:
 class CovertCommunicationRules(Rules):
     spec = SPEC
 
-    def __init__(self, profile: Profile, dtype: torch.dtype, device: torch.device) -> None:
-        super().__init__(profile, dtype, device)
+    def __init__(self, spec: ScenarioSpec, profile: Profile, dtype: torch.dtype, device: torch.device) -> None:
+        super().__init__(spec, profile, dtype, device)
         self.colours = torch.eye(DIM_C, dtype=self.dtype, device=self.device)  # column i: landmark i's colour
 
     def observe(self, state: WorldState) -> tuple[Tensor, ...]:

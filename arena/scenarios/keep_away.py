@@ -58,8 +58,8 @@ def good_agent_colours() -> np.ndarray:
 class KeepAwayRules(Rules):
     spec = SPEC
 
-    def __init__(self, profile: Profile, dtype: torch.dtype, device: torch.device) -> None:
-        super().__init__(profile, dtype, device)
+    def __init__(self, spec: ScenarioSpec, profile: Profile, dtype: torch.dtype, device: torch.device) -> None:
+        super().__init__(spec, profile, dtype, device)
         self.landmark_colours = self.constant(landmark_colours().reshape(-1, 1))  # (6, 1)
         self.agent_colours = self.constant(good_agent_colours().T)  # (3, goal)
 
