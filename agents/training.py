@@ -37,7 +37,7 @@ from arena.envs import MAX_CYCLES
 from arena.files import write_json, write_rows
 from arena.locks import output_folder
 from arena.profiles import get_profile, profile_setting
-from arena.scenarios import get
+from arena.scenarios import NAMES, get
 from arena.settings import setting
 
 __all__ = ["BatchError", "Diverged", "Progress", "Runs", "TrainConfig", "batch_problem", "saved_episodes", "train",
@@ -69,7 +69,11 @@ class TrainConfig:
     hp: Hyperparameters = field(default_factory=Hyperparameters)
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "scenario", get(self.scenario).name)
+        spec = get(self.scenario)
+        if not spec.adversary_team:  # the arena's runs pit a normal team against an adversary
+            raise ValueError(f"{spec.name} is cooperative (no adversary team); training takes the paper's scenarios: "
+                             f"{', '.join(NAMES)}")
+        object.__setattr__(self, "scenario", spec.name)
         get_profile(self.profile)
         check_device(self.device)
         if self.compile:

@@ -12,7 +12,7 @@ import torch
 
 from arena.configs.reference import mpe2_env
 from arena.envs import to_pettingzoo
-from arena.scenarios import NAMES
+from arena.scenarios import ENGINE_NAMES
 
 pettingzoo_wrapper = pytest.importorskip("torchrl.envs.libs.pettingzoo").PettingZooWrapper
 supersuit = pytest.importorskip("supersuit")
@@ -24,7 +24,7 @@ def torchrl_env(env):
         return pettingzoo_wrapper(env, return_state=True)
 
 
-@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("name", ENGINE_NAMES)
 def test_torchrl_specs_and_state_are_mpe2s(name: str) -> None:
     from torchrl.envs.utils import check_env_specs
 

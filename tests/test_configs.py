@@ -13,10 +13,10 @@ import arena.configs as configs_module
 from arena.configs import SET_SIZE, ConfigSet, ConfigSetError, load, manifest, read
 from arena.configs.reference import generate, impose, mpe2_env, read_world
 from arena.envs import make
-from arena.scenarios import NAMES, get
+from arena.scenarios import ENGINE_NAMES, get
 
 
-@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("name", ENGINE_NAMES)
 def test_shape_dtype_and_hash(name: str) -> None:
     spec = get(name)
     configs = load(name)
@@ -31,7 +31,7 @@ def test_shape_dtype_and_hash(name: str) -> None:
     assert load(spec.mpe2_id) is configs  # aliases reach the same cached set
 
 
-@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("name", ENGINE_NAMES)
 def test_configuration_i_is_mpe2_reset_seed_i(name: str) -> None:
     shipped = load(name)
     env = mpe2_env(name)
@@ -45,7 +45,7 @@ def test_configuration_i_is_mpe2_reset_seed_i(name: str) -> None:
     assert regenerated.sha256 == shipped[100:150].sha256
 
 
-@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("name", ENGINE_NAMES)
 def test_impose_reproduces_the_seeded_reset(name: str) -> None:
     """Imposing configuration i on an mpe2 env gives exactly the observations of `reset(seed=i)`."""
     shipped = load(name)
@@ -59,7 +59,7 @@ def test_impose_reproduces_the_seeded_reset(name: str) -> None:
 
 
 def test_goal_and_key_cover_every_landmark() -> None:
-    for name in NAMES:
+    for name in ENGINE_NAMES:
         spec = get(name)
         configs = load(name)
         if spec.has_goal:

@@ -9,7 +9,7 @@ import torch
 from arena.configs import load
 from arena.configs.reference import mpe2_env
 from arena.envs import MAX_CYCLES, make
-from arena.scenarios import NAMES, canonical_name, get, parse_list
+from arena.scenarios import ENGINE_NAMES, NAMES, canonical_name, get, parse_list
 
 
 @pytest.mark.parametrize("name", NAMES)
@@ -32,18 +32,28 @@ def test_roles_follow_the_paper() -> None:
     assert get("physical-deception").normal_team == ("agent_0", "agent_1")
 
 
+def test_cooperative_scenarios_are_all_normal_team() -> None:
+    """Cooperative navigation has no adversary: its whole team is the normal team, and it stays out of the paper's
+    scenarios (`all`), which training, cross-play and disruption take."""
+    spec = get("simple_spread")
+    assert spec.name == "cooperative-navigation" and spec.agents == spec.normal_team == ("agent_0", "agent_1",
+                                                                                         "agent_2")
+    assert spec.adversary_team == () and spec.name not in NAMES and spec.name in ENGINE_NAMES
+    assert make("cooperative-navigation", 2).agents == list(mpe2_env("cooperative-navigation").possible_agents)
+
+
 def test_names_and_aliases() -> None:
     for alias in ("simple_crypto", "simple_crypto_v3", "covert-communication", "covert_communication"):
         assert canonical_name(alias) == "covert-communication"
     assert parse_list("all") == list(NAMES)
     assert parse_list("simple_tag, keep-away,simple_tag_v3") == ["predator-prey", "keep-away"]
-    with pytest.raises(ValueError, match=r"unknown scenario 'simple_spread'.*keep-away \(simple_push_v3\)"):
-        make("simple_spread")
+    with pytest.raises(ValueError, match=r"unknown scenario 'simple_world_comm'.*keep-away \(simple_push_v3\)"):
+        make("simple_world_comm")
     with pytest.raises(ValueError, match="no scenario"):
         parse_list(" , ")
 
 
-@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("name", ENGINE_NAMES)
 def test_episode_shapes_and_truncation(name: str) -> None:
     env = make(name, num_envs=5, seed=1)
     obs = env.reset()

@@ -10,7 +10,7 @@ import torch
 from arena.configs import load
 from arena.configs.reference import mpe2_env
 from arena.envs import make
-from arena.scenarios import NAMES, get
+from arena.scenarios import ENGINE_NAMES, NAMES, get
 from tests.mpe2_rollout import engine_rollout, make_actions, rollout
 
 NUM_CONFIGS = 200
@@ -19,11 +19,11 @@ KINDS = ("zeros", "ones", "corners", "uniform", "out-of-box")
 
 
 @pytest.mark.parametrize("kind", KINDS)
-@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("name", ENGINE_NAMES)
 def test_rollout_matches_mpe2(name: str, kind: str) -> None:
     spec = get(name)
     configs = load(name)[:NUM_CONFIGS]
-    actions = make_actions(kind, NUM_CONFIGS, STEPS, spec.num_agents, spec.act_dim, seed=NAMES.index(name))
+    actions = make_actions(kind, NUM_CONFIGS, STEPS, spec.num_agents, spec.act_dim, seed=ENGINE_NAMES.index(name))
     ref_obs, ref_rewards, ref_public = rollout(mpe2_env(name), configs, actions)
     env = make(name, NUM_CONFIGS, dtype=torch.float64)
     obs, rewards = engine_rollout(env, configs, actions)
@@ -59,7 +59,7 @@ def test_rollouts_are_not_trivial() -> None:
     assert reward["eve_0"].item() == 0.0  # Eve's all-zero message is not scored
 
 
-@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("name", ENGINE_NAMES)
 def test_float32_tracks_float64(name: str) -> None:
     spec = get(name)
     configs = load(name)[:NUM_CONFIGS]
@@ -73,7 +73,7 @@ def test_float32_tracks_float64(name: str) -> None:
     np.testing.assert_allclose(rewards32, rewards64, rtol=0, atol=1e-3)
 
 
-@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("name", ENGINE_NAMES)
 def test_compiled_step_equals_eager(name: str) -> None:
     spec = get(name)
     n = 64

@@ -1,5 +1,6 @@
-"""mpe2's constructor parameters on the engine and its PettingZoo view: discrete actions, size parameters and
-max_cycles, against mpe2 itself over whole seeded rollouts (float64 to 1e-6, as tests/test_exactness.py)."""
+"""mpe2's constructor parameters on the engine and its PettingZoo view: discrete actions, scenario parameters
+(sizes, local_ratio) and max_cycles, against mpe2 itself over whole seeded rollouts (float64 to 1e-6, as
+tests/test_exactness.py)."""
 
 from __future__ import annotations
 
@@ -16,17 +17,19 @@ from pettingzoo.utils.conversions import parallel_to_aec
 from arena.configs import ConfigSetError, load
 from arena.configs.reference import generate, mpe2_env
 from arena.envs import make, to_pettingzoo
-from arena.scenarios import NAMES, get, spec_with
+from arena.scenarios import ENGINE_NAMES, get, spec_with
 from tests.mpe2_rollout import engine_rollout, make_actions, rollout
 
 NUM_CONFIGS = 200
 STEPS = 25
-# size settings away from mpe2's defaults, with the fewest and more of every kind of entity
-SIZES = [
+# scenario parameters away from mpe2's defaults, with the fewest and more of every kind of entity
+SETTINGS = [
     ("predator-prey", {"num_good": 2, "num_adversaries": 4, "num_obstacles": 3}),
     ("predator-prey", {"num_good": 3, "num_adversaries": 1, "num_obstacles": 1}),
     ("physical-deception", {"N": 1}),
     ("physical-deception", {"N": 4}),
+    ("cooperative-navigation", {"N": 5, "local_ratio": 0.2}),
+    ("cooperative-navigation", {"N": 2, "local_ratio": 1.0}),
 ]
 
 
@@ -49,22 +52,23 @@ def assert_rollouts_match(reference: Any, env: Any, configs: Any, actions: np.nd
     return max(worst, float(np.abs(rewards - ref_rewards).max()))
 
 
-@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("name", ENGINE_NAMES)
 def test_discrete_rollout_matches_mpe2(name: str) -> None:
     spec = get(name)
     configs = load(name)[:NUM_CONFIGS]
-    actions = discrete_actions(NUM_CONFIGS, STEPS, spec.num_agents, spec.act_dim, seed=NAMES.index(name))
+    actions = discrete_actions(NUM_CONFIGS, STEPS, spec.num_agents, spec.act_dim, seed=ENGINE_NAMES.index(name))
     env = make(name, NUM_CONFIGS, dtype=torch.float64, continuous_actions=False)
     assert_rollouts_match(mpe2_env(name, continuous_actions=False), env, configs, actions, f"{name} discrete")
 
 
-@pytest.mark.parametrize(("name", "sizes"), SIZES)
+@pytest.mark.parametrize(("name", "parameters"), SETTINGS)
 @pytest.mark.parametrize("continuous", [True, False])
-def test_sized_rollout_matches_mpe2(name: str, sizes: dict[str, int], continuous: bool) -> None:
+def test_sized_rollout_matches_mpe2(name: str, parameters: dict[str, Any], continuous: bool) -> None:
     n = 100
+    sizes = {key: value for key, value in parameters.items() if key != "local_ratio"}
     configs = generate(name, n, sizes=sizes)  # mpe2's reset(seed=i) at these sizes
-    env = make(name, n, dtype=torch.float64, continuous_actions=continuous, **sizes)
-    reference = mpe2_env(name, continuous_actions=continuous, parameters=sizes)
+    env = make(name, n, dtype=torch.float64, continuous_actions=continuous, **parameters)
+    reference = mpe2_env(name, continuous_actions=continuous, parameters=parameters)
     assert reference.possible_agents == env.agents
     assert env.obs_dims == {agent: reference.observation_space(agent).shape[0] for agent in env.agents}
     spec = env.spec
@@ -72,11 +76,15 @@ def test_sized_rollout_matches_mpe2(name: str, sizes: dict[str, int], continuous
         actions = make_actions("corners", n, STEPS, spec.num_agents, spec.act_dim, seed=1)
     else:
         actions = discrete_actions(n, STEPS, spec.num_agents, spec.act_dim, seed=1)
-    assert_rollouts_match(reference, env, configs, actions, f"{name} {sizes}")
+    assert_rollouts_match(reference, env, configs, actions, f"{name} {parameters}")
+    _, rewards = engine_rollout(env, configs, actions)
     if name == "predator-prey":  # every prey may be caught, by several predators at once
-        _, rewards = engine_rollout(env, configs, actions)
         prey = rewards[..., sizes["num_adversaries"]:]
         assert (prey <= -10).any() and (rewards[..., 0] >= 10).any()
+    if name == "cooperative-navigation" and parameters["local_ratio"] == 1.0:  # own rewards only: touches
+        assert (rewards <= -1).any()
+    elif name == "cooperative-navigation":  # agents touch, so their rewards differ
+        assert (rewards != rewards[..., :1]).any()
 
 
 def test_discrete_actions_are_mpe2s_moves_in_both_profiles() -> None:
@@ -122,7 +130,7 @@ def test_max_cycles() -> None:
         env.step(actions)
 
 
-@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("name", ENGINE_NAMES)
 def test_pettingzoo_max_cycles(name: str) -> None:
     """PettingZoo's own max_cycles_test, on the view as a module with mpe2's env and parallel_env."""
     def parallel_env(**kwargs: Any) -> Any:
@@ -132,7 +140,7 @@ def test_pettingzoo_max_cycles(name: str) -> None:
                                           env=lambda **kwargs: parallel_to_aec(parallel_env(**kwargs))))
 
 
-@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("name", ENGINE_NAMES)
 def test_view_defaults_are_mpe2s(name: str) -> None:
     view, reference = to_pettingzoo(name, seed=0), mpe2_env(name, continuous_actions=False)
     for agent in view.possible_agents:
@@ -143,12 +151,12 @@ def test_view_defaults_are_mpe2s(name: str) -> None:
         assert view.action_space(agent) == reference.action_space(agent)
 
 
-@pytest.mark.parametrize(("name", "sizes"), SIZES[::3])
-def test_sized_view_follows_mpe2(name: str, sizes: dict[str, int]) -> None:
+@pytest.mark.parametrize(("name", "parameters"), SETTINGS[::2])
+def test_sized_view_follows_mpe2(name: str, parameters: dict[str, Any]) -> None:
     """mpe2's call, unchanged: a seeded discrete episode at other sizes, with mpe2's max_cycles."""
-    view = to_pettingzoo(name, max_cycles=40, **sizes)
-    reference = mpe2_env(name, max_cycles=40, continuous_actions=False, parameters=sizes)
-    parallel_api_test(to_pettingzoo(name, seed=0, **sizes), num_cycles=50)
+    view = to_pettingzoo(name, max_cycles=40, **parameters)
+    reference = mpe2_env(name, max_cycles=40, continuous_actions=False, parameters=parameters)
+    parallel_api_test(to_pettingzoo(name, seed=0, **parameters), num_cycles=50)
     assert view.possible_agents == reference.possible_agents
     assert view.state_space.shape == reference.state_space.shape
     rng = np.random.default_rng(4)
@@ -194,6 +202,10 @@ def test_unknown_keywords_are_one_line_errors() -> None:
         to_pettingzoo("keep-away", local_ratio=0.5)
     with pytest.raises(ValueError, match="num_good must be a positive integer"):
         make("predator-prey", num_good=0)
+    with pytest.raises(ValueError, match=r"local_ratio must be a number in \[0, 1\]"):
+        make("cooperative-navigation", local_ratio=1.5)
+    with pytest.raises(TypeError, match=r"'local_ratio'; it accepts .*, and predator-prey's num_good"):
+        make("predator-prey", local_ratio=0.5)
     with pytest.raises(ValueError, match="dynamic_rescaling must be True or False"):
         to_pettingzoo("keep-away", dynamic_rescaling="yes")
 
@@ -212,3 +224,10 @@ def test_sized_configurations(tmp_path: Path) -> None:
         make("physical-deception", 4).reset(configs)
     with pytest.raises(ConfigSetError, match="default sizes"):
         configs.save(tmp_path / "sized.npz")
+
+
+def test_cooperative_scenarios_do_not_train() -> None:
+    from agents.training import TrainConfig
+
+    with pytest.raises(ValueError, match="cooperative-navigation is cooperative"):
+        TrainConfig("simple_spread")

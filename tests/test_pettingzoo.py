@@ -15,15 +15,15 @@ from arena.configs import load
 from arena.configs.reference import impose, mpe2_env, read_world
 from arena.envs import to_pettingzoo
 from arena.envs.pettingzoo_view import PettingZooView
-from arena.scenarios import NAMES
+from arena.scenarios import ENGINE_NAMES
 
 
-@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("name", ENGINE_NAMES)
 def test_parallel_api(name: str) -> None:
     parallel_api_test(to_pettingzoo(name, seed=0), num_cycles=100)
 
 
-@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("name", ENGINE_NAMES)
 def test_view_follows_mpe2(name: str) -> None:
     view, reference = to_pettingzoo(name, continuous_actions=True), mpe2_env(name)
     configs = load(name)
@@ -59,7 +59,7 @@ def test_seeded_resets_repeat() -> None:
 SEEDS = range(0, 3000, 15)  # 200 seeds per scenario, spread over and beyond the fixed sets' 0..2499
 
 
-@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("name", ENGINE_NAMES)
 def test_state_follows_mpe2(name: str) -> None:
     """state() and state_space as mpe2's SimpleEnv defines them, over whole episodes under the same actions."""
     view, reference = to_pettingzoo(name, continuous_actions=True), mpe2_env(name)
@@ -82,7 +82,7 @@ def test_state_follows_mpe2(name: str) -> None:
             np.testing.assert_allclose(state, reference.state(), atol=1e-6)  # one float32 ulp (test above)
 
 
-@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("name", ENGINE_NAMES)
 def test_seeded_reset_is_mpe2s_world(name: str) -> None:
     """reset(seed=s) draws mpe2's world for s, and unseeded resets after it continue mpe2's stream."""
     view, reference = to_pettingzoo(name, continuous_actions=True), mpe2_env(name)
@@ -107,7 +107,7 @@ def test_seeded_reset_is_mpe2s_world(name: str) -> None:
             np.testing.assert_array_equal(obs[agent], expected[agent])
 
 
-@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("name", ENGINE_NAMES)
 def test_seeded_episode_follows_mpe2(name: str) -> None:
     view, reference = to_pettingzoo(name, continuous_actions=True), mpe2_env(name)
     rng = np.random.default_rng(2)
@@ -174,7 +174,7 @@ def test_unseeded_resets_ignore_torch_generator() -> None:
     assert torch.equal(first.env.generator.get_state(), before)
 
 
-@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("name", ENGINE_NAMES)
 def test_frames_are_mpe2s(name: str) -> None:
     """rgb_array frames of a seeded episode against mpe2's own (measured: no pixel differs)."""
     view, reference = to_pettingzoo(name, render_mode="rgb_array", continuous_actions=True), \
@@ -206,7 +206,7 @@ def test_render_modes() -> None:
         to_pettingzoo("keep-away", render_mode="ansi")
 
 
-@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("name", ENGINE_NAMES)
 def test_seed_i_is_configuration_i(name: str) -> None:
     view, configs = to_pettingzoo(name), load(name)
     for i in range(0, len(configs), 50):

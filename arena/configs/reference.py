@@ -102,10 +102,13 @@ def _recolour(name: str, world: Any, goal: int) -> None:
 
 
 def build_package_data(names: tuple[str, ...] = NAMES, count: int = SET_SIZE) -> dict[str, dict[str, object]]:
-    """Regenerate the shipped sets from mpe2 and write them with their manifest (maintainers only)."""
+    """Regenerate the shipped sets of `names` from mpe2 and write them into the manifest beside the other sets'
+    entries (maintainers only); returns the new entries."""
     import mpe2
 
-    entries = {}
+    from arena.configs import manifest
+
+    entries: dict[str, dict[str, object]] = {}
     for name in names:
         configs = generate(name, count)
         file = f"{name}.npz"
@@ -113,7 +116,7 @@ def build_package_data(names: tuple[str, ...] = NAMES, count: int = SET_SIZE) ->
         entries[name] = {"file": file, "count": len(configs), "sha256": configs.sha256,
                          "generator": f"mpe2 {mpe2.__version__}: {get(name).mpe2_id}.parallel_env("
                                       "continuous_actions=True).reset(seed=i)"}
-    (data_dir() / MANIFEST).write_text(json.dumps(entries, indent=2) + "\n")
+    (data_dir() / MANIFEST).write_text(json.dumps({**manifest(), **entries}, indent=2) + "\n")
     return entries
 
 

@@ -1,11 +1,12 @@
-"""The paper's four scenarios, by canonical name, with mpe2 ids as aliases."""
+"""The engine's scenarios, by canonical name, with mpe2 ids as aliases: the paper's four, which pit a normal team
+against an adversary, then cooperative ones (mpe2's others), whose whole team is the normal team."""
 
 from __future__ import annotations
 
 import dataclasses
 from collections.abc import Mapping
 
-from arena.scenarios import covert_communication, keep_away, physical_deception, predator_prey
+from arena.scenarios import cooperative_navigation, covert_communication, keep_away, physical_deception, predator_prey
 from arena.scenarios.base import Rules, ScenarioSpec, WorldState
 
 RULES: dict[str, type[Rules]] = {
@@ -15,9 +16,12 @@ RULES: dict[str, type[Rules]] = {
         keep_away.KeepAwayRules,
         physical_deception.PhysicalDeceptionRules,
         predator_prey.PredatorPreyRules,
+        cooperative_navigation.CooperativeNavigationRules,
     )
 }
-NAMES: tuple[str, ...] = tuple(RULES)  # the paper's order; what `--envs all` means
+ENGINE_NAMES: tuple[str, ...] = tuple(RULES)  # every scenario the engine runs
+# the paper's, in its order: what `--envs all` means, what training, cross-play and disruption take
+NAMES: tuple[str, ...] = tuple(name for name, rules in RULES.items() if rules.spec.adversary_team)
 SCENARIOS: dict[str, ScenarioSpec] = {name: rules.spec for name, rules in RULES.items()}
 ALIASES: dict[str, str] = {}
 for _spec in SCENARIOS.values():
@@ -32,7 +36,7 @@ def canonical_name(name: str) -> str:
         return name
     if name in ALIASES:
         return ALIASES[name]
-    valid = ", ".join(f"{n} ({SCENARIOS[n].mpe2_id})" for n in NAMES)
+    valid = ", ".join(f"{n} ({SCENARIOS[n].mpe2_id})" for n in ENGINE_NAMES)
     raise ValueError(f"unknown scenario {name!r}; valid scenarios: {valid}")
 
 
@@ -79,5 +83,5 @@ def parse_list(names: str) -> list[str]:
     return list(dict.fromkeys(picked))
 
 
-__all__ = ["ALIASES", "NAMES", "RULES", "SCENARIOS", "Rules", "ScenarioSpec", "WorldState", "canonical_name",
-           "get", "parameters", "parse_list", "spec_with"]
+__all__ = ["ALIASES", "ENGINE_NAMES", "NAMES", "RULES", "SCENARIOS", "Rules", "ScenarioSpec", "WorldState",
+           "canonical_name", "get", "parameters", "parse_list", "spec_with"]
