@@ -15,17 +15,17 @@ from arena.configs import load
 from arena.configs.reference import impose, mpe2_env, read_world
 from arena.envs import to_pettingzoo
 from arena.envs.pettingzoo_view import PettingZooView
-from arena.scenarios import NAMES
+from arena.scenarios import ENGINE_NAMES
 
 
-@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("name", ENGINE_NAMES)
 def test_parallel_api(name: str) -> None:
     parallel_api_test(to_pettingzoo(name, seed=0), num_cycles=100)
 
 
-@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("name", ENGINE_NAMES)
 def test_view_follows_mpe2(name: str) -> None:
-    view, reference = to_pettingzoo(name), mpe2_env(name)
+    view, reference = to_pettingzoo(name, continuous_actions=True), mpe2_env(name)
     configs = load(name)
     rng = np.random.default_rng(0)
     obs, _ = view.reset(options={"configs": configs[42]})
@@ -59,10 +59,10 @@ def test_seeded_resets_repeat() -> None:
 SEEDS = range(0, 3000, 15)  # 200 seeds per scenario, spread over and beyond the fixed sets' 0..2499
 
 
-@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("name", ENGINE_NAMES)
 def test_state_follows_mpe2(name: str) -> None:
     """state() and state_space as mpe2's SimpleEnv defines them, over whole episodes under the same actions."""
-    view, reference = to_pettingzoo(name), mpe2_env(name)
+    view, reference = to_pettingzoo(name, continuous_actions=True), mpe2_env(name)
     space, expected_space = view.state_space, reference.state_space
     assert (space.shape, space.dtype) == (expected_space.shape, expected_space.dtype)
     np.testing.assert_array_equal(space.low, expected_space.low)
@@ -82,10 +82,10 @@ def test_state_follows_mpe2(name: str) -> None:
             np.testing.assert_allclose(state, reference.state(), atol=1e-6)  # one float32 ulp (test above)
 
 
-@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("name", ENGINE_NAMES)
 def test_seeded_reset_is_mpe2s_world(name: str) -> None:
     """reset(seed=s) draws mpe2's world for s, and unseeded resets after it continue mpe2's stream."""
-    view, reference = to_pettingzoo(name), mpe2_env(name)
+    view, reference = to_pettingzoo(name, continuous_actions=True), mpe2_env(name)
     for seed in SEEDS:  # bit for bit: a reset's observations are positions, their differences and constants (no
         # velocity yet), which IEEE arithmetic rounds the same on every CPU
         obs, _ = view.reset(seed=seed)
@@ -107,9 +107,9 @@ def test_seeded_reset_is_mpe2s_world(name: str) -> None:
             np.testing.assert_array_equal(obs[agent], expected[agent])
 
 
-@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("name", ENGINE_NAMES)
 def test_seeded_episode_follows_mpe2(name: str) -> None:
-    view, reference = to_pettingzoo(name), mpe2_env(name)
+    view, reference = to_pettingzoo(name, continuous_actions=True), mpe2_env(name)
     rng = np.random.default_rng(2)
     obs, _ = view.reset(seed=123)
     expected, _ = reference.reset(seed=123)
@@ -174,10 +174,11 @@ def test_unseeded_resets_ignore_torch_generator() -> None:
     assert torch.equal(first.env.generator.get_state(), before)
 
 
-@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("name", ENGINE_NAMES)
 def test_frames_are_mpe2s(name: str) -> None:
     """rgb_array frames of a seeded episode against mpe2's own (measured: no pixel differs)."""
-    view, reference = to_pettingzoo(name, render_mode="rgb_array"), mpe2_env(name, render_mode="rgb_array")
+    view, reference = to_pettingzoo(name, render_mode="rgb_array", continuous_actions=True), \
+        mpe2_env(name, render_mode="rgb_array")
     assert view.metadata["render_modes"] == reference.metadata["render_modes"]
     assert view.metadata["render_fps"] == reference.metadata["render_fps"]
     rng = np.random.default_rng(3)
@@ -205,7 +206,7 @@ def test_render_modes() -> None:
         to_pettingzoo("keep-away", render_mode="ansi")
 
 
-@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("name", ENGINE_NAMES)
 def test_seed_i_is_configuration_i(name: str) -> None:
     view, configs = to_pettingzoo(name), load(name)
     for i in range(0, len(configs), 50):

@@ -1,8 +1,12 @@
-"""The paper's four scenarios, by canonical name, with mpe2 ids as aliases."""
+"""The engine's scenarios, by canonical name, with mpe2 ids as aliases: the paper's four, which pit a normal team
+against an adversary, then cooperative ones (mpe2's others), whose whole team is the normal team."""
 
 from __future__ import annotations
 
-from arena.scenarios import covert_communication, keep_away, physical_deception, predator_prey
+import dataclasses
+from collections.abc import Mapping
+
+from arena.scenarios import cooperative_navigation, covert_communication, keep_away, physical_deception, predator_prey
 from arena.scenarios.base import Rules, ScenarioSpec, WorldState
 
 RULES: dict[str, type[Rules]] = {
@@ -12,9 +16,12 @@ RULES: dict[str, type[Rules]] = {
         keep_away.KeepAwayRules,
         physical_deception.PhysicalDeceptionRules,
         predator_prey.PredatorPreyRules,
+        cooperative_navigation.CooperativeNavigationRules,
     )
 }
-NAMES: tuple[str, ...] = tuple(RULES)  # the paper's order; what `--envs all` means
+ENGINE_NAMES: tuple[str, ...] = tuple(RULES)  # every scenario the engine runs
+# the paper's, in its order: what `--envs all` means, what training, cross-play and disruption take
+NAMES: tuple[str, ...] = tuple(name for name, rules in RULES.items() if rules.spec.adversary_team)
 SCENARIOS: dict[str, ScenarioSpec] = {name: rules.spec for name, rules in RULES.items()}
 ALIASES: dict[str, str] = {}
 for _spec in SCENARIOS.values():
@@ -29,12 +36,41 @@ def canonical_name(name: str) -> str:
         return name
     if name in ALIASES:
         return ALIASES[name]
-    valid = ", ".join(f"{n} ({SCENARIOS[n].mpe2_id})" for n in NAMES)
+    valid = ", ".join(f"{n} ({SCENARIOS[n].mpe2_id})" for n in ENGINE_NAMES)
     raise ValueError(f"unknown scenario {name!r}; valid scenarios: {valid}")
 
 
 def get(name: str) -> ScenarioSpec:
     return SCENARIOS[canonical_name(name)]
+
+
+def parameters(name: str) -> tuple[str, ...]:
+    """mpe2's scenario parameters a scenario takes: its sizes, and `local_ratio` where it has one."""
+    rules = RULES[canonical_name(name)]
+    return (*rules.sizes, *(("local_ratio",) if rules.spec.local_ratio is not None else ()))
+
+
+def spec_with(name: str, values: Mapping[str, float]) -> ScenarioSpec:
+    """A scenario's spec at some of mpe2's scenario parameters (the others at mpe2's defaults); ValueError naming
+    the parameter otherwise. Every size is at least 1 and `local_ratio` in [0, 1], as mpe2 asserts."""
+    rules = RULES[canonical_name(name)]
+    sizes: dict[str, int] = {}
+    for key, value in values.items():
+        if key not in parameters(name):
+            accepted = ", ".join(parameters(name)) or "none"
+            raise ValueError(f"{rules.spec.name} has no parameter {key!r}; its parameters: {accepted}")
+        if key == "local_ratio":
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 <= value <= 1:
+                raise ValueError(f"{rules.spec.name}: local_ratio must be a number in [0, 1], got {value!r}")
+        elif not isinstance(value, int) or isinstance(value, bool) or value < 1:
+            raise ValueError(f"{rules.spec.name}: {key} must be a positive integer, got {value!r}")
+        else:
+            sizes[key] = value
+    full = {**rules.sizes, **sizes}
+    spec = rules.spec if full == dict(rules.sizes) or rules.make_spec is None else rules.make_spec(**full)
+    if "local_ratio" in values and values["local_ratio"] != spec.local_ratio:
+        spec = dataclasses.replace(spec, local_ratio=float(values["local_ratio"]))
+    return spec
 
 
 def parse_list(names: str) -> list[str]:
@@ -47,5 +83,5 @@ def parse_list(names: str) -> list[str]:
     return list(dict.fromkeys(picked))
 
 
-__all__ = ["ALIASES", "NAMES", "RULES", "SCENARIOS", "Rules", "ScenarioSpec", "WorldState", "canonical_name",
-           "get", "parse_list"]
+__all__ = ["ALIASES", "ENGINE_NAMES", "NAMES", "RULES", "SCENARIOS", "Rules", "ScenarioSpec", "WorldState",
+           "canonical_name", "get", "parameters", "parse_list", "spec_with"]
