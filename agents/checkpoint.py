@@ -36,6 +36,8 @@ from torch import Tensor
 
 import arena
 from agents.algorithms import ALGORITHMS
+from agents.errors import CheckpointError
+from arena.errors import SettingsError
 from arena.files import TEMPORARY, OutputError, atomic_write_bytes, unwritable, write_json
 from arena.profiles import PROFILES
 from arena.scenarios import SCENARIOS, ScenarioSpec
@@ -48,14 +50,11 @@ META_LIMIT = 16 << 20  # bytes; a meta.json holds a few kB
 HEADER_LIMIT = 16 << 20  # bytes of a safetensors header (the actors' names, dtypes, shapes and offsets)
 ITEMSIZES = {"F32": 4, "F64": 8}  # the safetensors dtypes an actor may have, and their sizes
 ONNX_DIR = "onnx"  # an imported checkpoint's ONNX actors, where they are not plain MLPs
+SIDES = ("normal", "adversary", "all")  # a team is one side of a checkpoint, or all its agents
 OUTPUTS = ("logits", "actions")  # what an actor's network gives: logits to sample from, or the actions themselves
 # an imported team's algorithm label: shown in tables, figures and file names
 LABEL = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.+-]{0,39}")
 MODEL_FILE = re.compile(rf"{ONNX_DIR}/[A-Za-z0-9_-]{{1,64}}\.onnx")
-
-
-class CheckpointError(ValueError):
-    """A checkpoint that is missing, malformed, corrupt, or does not fit the scenario it claims."""
 
 
 def sha256_file(path: Path) -> str:
@@ -163,11 +162,11 @@ class Checkpoint:
 
     def outputs_actions(self, agents: Sequence[str]) -> bool:
         """Whether the networks of `agents` give actions (imported models that act directly) rather than logits;
-        ValueError for a set of agents that mixes the two."""
+        CheckpointError for a set of agents that mixes the two."""
         imported = self.meta.get("imported", {})
         kinds = {imported.get(agent, {}).get("outputs", "logits") for agent in agents}
         if len(kinds) > 1:
-            raise ValueError(f"{self.path}: agents {list(agents)} mix networks that give logits and actions; "
+            raise CheckpointError(f"{self.path}: agents {list(agents)} mix networks that give logits and actions; "
                              "take one side at a time")
         return kinds == {"actions"}
 
@@ -175,6 +174,12 @@ class Checkpoint:
         """The algorithm of the normal or adversary side ('mixed' if its agents differ)."""
         algos = {agent.algorithm for agent in self.agents if agent.role == side}
         return algos.pop() if len(algos) == 1 else "mixed"
+
+    def side_agents(self, side: str) -> list[str]:
+        """The agents of the normal side, the adversary side or all, in the checkpoint's order."""
+        if side not in SIDES:
+            raise SettingsError(f"side must be one of {', '.join(SIDES)}, got {side!r}")
+        return [a.name for a in self.agents if side == "all" or a.role == side]
 
     def layers(self, agent: str) -> list[tuple[Tensor, Tensor]]:
         return [(self.tensors[f"actor.{agent}.{layer}.weight"], self.tensors[f"actor.{agent}.{layer}.bias"])

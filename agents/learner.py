@@ -22,6 +22,7 @@ from agents.algorithms import ALGORITHMS, Algorithm, Member, check_algorithm
 from agents.ensemble import EnsembleMLP, baddbmm, bmm, linear
 from agents.replay import Batch, ReplayBuffer
 from agents.sampling import gumbel_softmax, softmax
+from arena.errors import SettingsError
 from arena.scenarios import ScenarioSpec
 from arena.settings import setting
 
@@ -67,18 +68,18 @@ class Hyperparameters:
         positive = ("lr_actor", "lr_critic", "batch_size", "buffer_size", "update_every", "maal_steps")
         for name in positive:
             if not getattr(self, name) > 0:
-                raise ValueError(f"{name.replace('_', '-')} must be positive, got {getattr(self, name)}")
+                raise SettingsError(f"{name.replace('_', '-')} must be positive, got {getattr(self, name)}")
         for name in ("learning_starts", "grad_clip", "actor_reg", "alpha", "alpha_team"):
             if not getattr(self, name) >= 0:
-                raise ValueError(f"{name.replace('_', '-')} must be zero or positive, got {getattr(self, name)}")
+                raise SettingsError(f"{name.replace('_', '-')} must be zero or positive, got {getattr(self, name)}")
         if not 0 <= self.gamma <= 1 or not 0 < self.tau <= 1:
-            raise ValueError("gamma must be in [0, 1] and tau in (0, 1]")
+            raise SettingsError("gamma must be in [0, 1] and tau in (0, 1]")
         if self.maal_variant not in MAAL_VARIANTS:
-            raise ValueError(f"unknown MAAL variant {self.maal_variant!r}; choose from {', '.join(MAAL_VARIANTS)}")
+            raise SettingsError(f"unknown MAAL variant {self.maal_variant!r}; choose from {', '.join(MAAL_VARIANTS)}")
         if self.target_init not in TARGET_INITS:
-            raise ValueError(f"unknown target init {self.target_init!r}; choose from {', '.join(TARGET_INITS)}")
+            raise SettingsError(f"unknown target init {self.target_init!r}; choose from {', '.join(TARGET_INITS)}")
         if not self.hidden or min(self.hidden) < 1:
-            raise ValueError(f"hidden layer sizes must be positive, got {self.hidden}")
+            raise SettingsError(f"hidden layer sizes must be positive, got {self.hidden}")
 
     def as_dict(self) -> dict[str, object]:
         return {**asdict(self), "hidden": list(self.hidden)}

@@ -26,6 +26,7 @@ import torch
 
 from agents.algorithms import ALGORITHMS
 from agents.checkpoint import META, WEIGHTS, Checkpoint, CheckpointError, load_checkpoint, sha256_file
+from arena.errors import ArenaError
 from arena.files import atomic_write_bytes
 from arena.scenarios import NAMES
 
@@ -36,7 +37,7 @@ SHIPPED = (WEIGHTS, META, CURVE)  # what a member directory holds
 PURPOSES = ("zoo", "alpha-selection", "alpha-sensitivity")
 
 
-class ZooError(ValueError):
+class ZooError(ArenaError):
     """A manifest or member that does not hold together; the message names the file and what is wrong."""
 
 

@@ -39,7 +39,8 @@ from agents.checkpoint import (
     write_checkpoint,
 )
 from agents.onnx_models import ActorModel, OnnxModelError, plain_mlp, read_actor
-from agents.policy import TeamPolicy
+from agents.teams import TeamPolicy
+from arena.errors import SettingsError
 from arena.files import check_directory, writable_directory
 from arena.profiles import get_profile, profile_setting
 from arena.scenarios import ScenarioSpec, get
@@ -63,10 +64,10 @@ class ImportSettings:
 
     def __post_init__(self) -> None:
         if self.outputs not in OUTPUTS:
-            raise ValueError(f"outputs must be {' or '.join(OUTPUTS)}, got {self.outputs!r}")
+            raise SettingsError(f"outputs must be {' or '.join(OUTPUTS)}, got {self.outputs!r}")
         get_profile(self.profile)
         if self.seed < 0 or self.episodes < 0:
-            raise ValueError(f"seed and episodes must be zero or positive, got {self.seed} and {self.episodes}")
+            raise SettingsError(f"seed and episodes must be zero or positive, got {self.seed} and {self.episodes}")
 
 
 @dataclass(frozen=True)
@@ -84,7 +85,7 @@ def _sources(spec: ScenarioSpec, models: Mapping[str, str | Path]) -> list[Sourc
     sources, covered = [], []
     for key, path in models.items():
         if key not in spec.agents and key not in sides:
-            raise ValueError(f"unknown agent or side {key!r} for {spec.name}: its agents are "
+            raise SettingsError(f"unknown agent or side {key!r} for {spec.name}: its agents are "
                              f"{', '.join(spec.agents)}, its sides normal and adversary")
         agents = [key] if key in spec.agents else sides[key]
         actor = read_actor(path, max(dims[a] for a in agents), spec.act_dim, len(agents) if key in sides else None)
@@ -98,7 +99,7 @@ def _sources(spec: ScenarioSpec, models: Mapping[str, str | Path]) -> list[Sourc
     missing = [a for a in spec.agents if a not in covered]
     if doubled or missing:
         problem = f"{', '.join(doubled)} given twice" if doubled else f"no model for {', '.join(missing)}"
-        raise ValueError(f"{spec.name}: every agent needs one model ({problem}); give --agent NAME=FILE.onnx per "
+        raise SettingsError(f"{spec.name}: every agent needs one model ({problem}); give --agent NAME=FILE.onnx per "
                          "agent, or --agent normal=FILE / --agent adversary=FILE for a side")
     return sources
 
@@ -169,7 +170,7 @@ def import_onnx(scenario: str, models: Mapping[str, str | Path], label: str, out
     spec = get(scenario)
     out = Path(out)
     if not LABEL.fullmatch(label):
-        raise ValueError(f"label {label!r}: 1-40 letters, digits or _.+- starting with a letter or digit")
+        raise SettingsError(f"label {label!r}: 1-40 letters, digits or _.+- starting with a letter or digit")
     check_directory(out)
     if (out / META).exists():
         raise CheckpointError(f"{out} already holds a checkpoint; choose another --out")

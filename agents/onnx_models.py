@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.checkpoint import CheckpointError
+from agents.errors import CheckpointError
 
 MAX_BYTES = 64 * 2**20  # our actors are about 30 kB; the largest policy networks in common use stay far below this
 MAX_ELEMENTS = 2**24  # per declared tensor or dimension: 64 MiB of float32

@@ -17,7 +17,7 @@ from torch import Tensor
 
 from agents.checkpoint import Checkpoint
 from agents.onnx_models import read_actor
-from agents.policy import SIDES, actions_of
+from agents.sampling import actions_of
 
 
 class Copy(NamedTuple):
@@ -31,7 +31,7 @@ class Copy(NamedTuple):
 
 
 class OnnxTeam:
-    """Like `agents.policy.TeamPolicy`: `agents`, `logits(obs)` (K, B, act_dim) in `agents` order (the actions
+    """Like `agents.teams.TeamPolicy`: `agents`, `logits(obs)` (K, B, act_dim) in `agents` order (the actions
     where `outputs_actions`), and `act(obs)`."""
 
     def __init__(self, checkpoint: Checkpoint, side: str = "all", dtype: torch.dtype = torch.float32,
@@ -40,11 +40,9 @@ class OnnxTeam:
         import onnx.compose
         import onnxruntime
 
-        if side not in SIDES:
-            raise ValueError(f"side must be one of {', '.join(SIDES)}, got {side!r}")
         spec = checkpoint.spec
         self.checkpoint, self.side, self.dtype, self.device = checkpoint, side, dtype, torch.device(device)
-        self.agents = [a.name for a in checkpoint.agents if side == "all" or a.role == side]
+        self.agents = checkpoint.side_agents(side)
         self.outputs_actions = checkpoint.outputs_actions(self.agents)
         self.obs_dims = {a.name: a.obs_dim for a in checkpoint.agents}
         # models of one IR and opset version merge into one graph: one onnxruntime call per step for all of them

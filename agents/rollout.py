@@ -1,9 +1,9 @@
 """The one collect-and-update loop of every training run: `arena train` and the disruptive adversaries.
 
 A rollout trains the learner's agents of a scenario (all of them for `arena train`, the adversary side for a
-disruptor) in `num_envs` parallel worlds on fresh draws. Agents not learned are frozen: they act from a
-`TeamPolicy` and are neither stored in the replay nor updated. Transitions are counted one per world and step,
-and update rounds follow `update_rounds_due`, so a run equals the paper's in data and in number of updates
+disruptor) in `num_envs` parallel worlds on fresh draws. Agents not learned are frozen: they act from a team
+(`agents.teams.ActingTeam`) and are neither stored in the replay nor updated. Transitions are counted one per world
+and step, and update rounds follow `update_rounds_due`, so a run equals the paper's in data and in number of updates
 whatever the number of worlds.
 
 K runs train as one (`Rollout`): every run's learners in one stacked learner, every run's worlds in one env, one
@@ -25,8 +25,8 @@ import torch
 from torch import Tensor
 
 from agents.learner import Hyperparameters, Learner
-from agents.policy import TeamPolicy
 from agents.replay import Batch, ReplayBuffer
+from agents.teams import ActingTeam
 from arena.envs import MAX_CYCLES, BatchedEnv, make
 from arena.scenarios import ScenarioSpec
 
@@ -72,7 +72,7 @@ class Rollout:
 
     def __init__(self, spec: ScenarioSpec, algorithms: Sequence[Mapping[str, str]], hp: Sequence[Hyperparameters],
                  seeds: Sequence[int], num_envs: int, profile: str = "mpe2", device: str = "cpu",
-                 compile: bool = False, frozen: Sequence[TeamPolicy] | None = None,
+                 compile: bool = False, frozen: Sequence[ActingTeam] | None = None,
                  deterministic_frozen: bool = False, objective: Objective | None = None) -> None:
         self.spec, self.num_envs, self.profile, self.device, self.compile = spec, num_envs, profile, device, compile
         self.runs = len(seeds)

@@ -26,3 +26,12 @@ def gumbel_softmax(logits: Tensor, noise: torch.Generator | Tensor | None, dim: 
     u = noise if isinstance(noise, Tensor) else torch.rand(logits.shape, generator=noise, dtype=logits.dtype,
                                                            device=logits.device)
     return softmax(logits - torch.log(-torch.log(u)), dim)
+
+
+def actions_of(outputs: Tensor, outputs_actions: bool, generator: torch.Generator | None,
+               deterministic: bool) -> Tensor:
+    """A team's actions from its networks' outputs: Gumbel-softmax samples or softmax of logits, or the outputs
+    themselves where the networks act directly."""
+    if outputs_actions:
+        return outputs
+    return softmax(outputs) if deterministic else gumbel_softmax(outputs, generator)

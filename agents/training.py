@@ -28,13 +28,15 @@ from safetensors.torch import load_file
 from torch import Tensor
 
 from agents.algorithms import ALGORITHMS, check_algorithm
-from agents.checkpoint import CheckpointError, checkpoint_meta, save_tensors, write_checkpoint
+from agents.checkpoint import checkpoint_meta, save_tensors, write_checkpoint
+from agents.errors import TrainingStateError
 from agents.learner import Hyperparameters, unshared_field
 from agents.replay import ReplayBuffer
 from agents.rollout import Rollout
 from arena.devices import check_compiler, check_device, device_setting, free_memory
 from arena.envs import MAX_CYCLES
-from arena.files import write_json, write_rows
+from arena.errors import ArenaError, SettingsError
+from arena.files import OutputError, write_json, write_rows
 from arena.locks import output_folder
 from arena.profiles import get_profile, profile_setting
 from arena.scenarios import get
@@ -78,9 +80,9 @@ class TrainConfig:
             check_algorithm(side)
         for name in ("episodes", "num_envs", "log_every", "save_every"):
             if not isinstance(getattr(self, name), int) or getattr(self, name) < 1:
-                raise ValueError(f"{name.replace('_', '-')} must be a positive integer, got {getattr(self, name)!r}")
+                raise SettingsError(f"{name.replace('_', '-')} must be a positive integer, got {getattr(self, name)!r}")
         if self.seed < 0:
-            raise ValueError(f"seed must be zero or positive, got {self.seed}")
+            raise SettingsError(f"seed must be zero or positive, got {self.seed}")
 
     def algorithms(self) -> dict[str, str]:
         spec = get(self.scenario)
@@ -104,7 +106,7 @@ class Progress:
     team_rewards: dict[str, float]  # mean episode reward of the normal and adversary teams, recent episodes
 
 
-class BatchError(ValueError):
+class BatchError(ArenaError):
     """Runs that cannot train in one batch, or a batch that does not fit the device."""
 
 
@@ -224,11 +226,11 @@ class Runs(Rollout):
         saved = [read_state(out) for out in outs]
         for out, config, (state, _) in zip(outs, self.configs, saved, strict=True):
             if state["config"] != config.as_dict():
-                raise CheckpointError(f"{out}: the run there was started with other settings; resume it with the "
+                raise TrainingStateError(f"{out}: the run there was started with other settings; resume it with the "
                                       "same flags or train into a new --out")
         state = saved[0][0]
         if any(other["episodes"] != state["episodes"] for other, _ in saved):
-            raise CheckpointError(f"{', '.join(map(str, outs))}: saved at different episodes; resume them apart")
+            raise TrainingStateError(f"{', '.join(map(str, outs))}: saved at different episodes; resume them apart")
         learner = self.learner
         for prefix, module in (("actors", learner.actors), ("critics", learner.critics),
                                ("target_actors", learner.target_actors), ("target_critics", learner.target_critics)):
@@ -269,7 +271,7 @@ def read_counters(out: Path) -> dict[str, Any]:
             metadata = handle.metadata() or {}
         return dict(json.loads(metadata[STATE_KEY] if STATE_KEY in metadata else (out / STATE_META).read_text()))
     except (OSError, ValueError, TypeError, SafetensorError) as error:
-        raise CheckpointError(f"{out}: no resumable training state ({error})") from None
+        raise TrainingStateError(f"{out}: no resumable training state ({error})") from None
 
 
 def read_state(out: Path) -> tuple[dict[str, Any], dict[str, Tensor]]:
@@ -278,14 +280,14 @@ def read_state(out: Path) -> tuple[dict[str, Any], dict[str, Tensor]]:
     try:
         return counters, load_file(out / STATE)
     except (OSError, SafetensorError) as error:
-        raise CheckpointError(f"{out}: no resumable training state ({error})") from None
+        raise TrainingStateError(f"{out}: no resumable training state ({error})") from None
 
 
 def saved_episodes(out: Path) -> int | None:
     """The episodes behind the resumable state in `out` (None if there is none): where `--resume` continues."""
     try:
         return int(read_counters(out)["episodes"])
-    except (CheckpointError, KeyError, TypeError, ValueError):
+    except (TrainingStateError, KeyError, TypeError, ValueError):
         return None
 
 
@@ -332,7 +334,7 @@ def train_runs(configs: Sequence[TrainConfig], outs: Sequence[str | Path], resum
         saved = []
         for out in folders:
             if not resume and ((out / STATE_META).exists() or (out / "meta.json").exists()):
-                raise CheckpointError(f"{out} already holds a run; pass --resume to continue it or choose another "
+                raise OutputError(f"{out} already holds a run; pass --resume to continue it or choose another "
                                       "--out")
             holds = resume and ((out / STATE).exists() or (out / "meta.json").exists())
             saved.append((saved_episodes(out) or 0) if holds else None)
@@ -411,9 +413,9 @@ def train_seeds(config: TrainConfig, seeds: Sequence[int], out: str | Path, jobs
     from joblib import Parallel, delayed
 
     if jobs < 1 or batch < 0:
-        raise ValueError(f"jobs must be at least 1 and batch zero or positive, got {jobs} and {batch}")
+        raise SettingsError(f"jobs must be at least 1 and batch zero or positive, got {jobs} and {batch}")
     if len(set(seeds)) != len(seeds):
-        raise ValueError(f"seeds must be distinct, got {list(seeds)}")
+        raise SettingsError(f"seeds must be distinct, got {list(seeds)}")
     size = batch or math.ceil(len(seeds) / jobs)
     groups = [list(seeds[i:i + size]) for i in range(0, len(seeds), size)]
     configs = [[replace(config, seed=seed) for seed in group] for group in groups]

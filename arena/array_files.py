@@ -18,13 +18,14 @@ from pathlib import Path
 
 import numpy as np
 
+from arena.errors import ArenaError
 from arena.files import atomic_write_bytes
 
 NUMBER_KINDS = "biuf"  # bool, signed and unsigned integers, floats: everything the arena stores
 HEADER_LIMIT = 10_000  # bytes of a .npy header, numpy's own default limit
 
 
-class ArrayFileError(ValueError):
+class ArrayFileError(ArenaError):
     """An array file that is not a plain-data .npz archive, or declares more than it may hold."""
 
 

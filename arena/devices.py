@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
+from arena.errors import SettingsError
 from arena.settings import setting
 
 
@@ -19,9 +20,9 @@ def check_device(device: str) -> None:
     try:
         kind = torch.device(device).type
     except RuntimeError:
-        raise ValueError(f"unknown device {device!r}; use cpu or cuda") from None
+        raise SettingsError(f"unknown device {device!r}; use cpu or cuda") from None
     if kind == "cuda" and not torch.cuda.is_available():
-        raise ValueError(f"device {device!r} was asked for but torch sees no CUDA device")
+        raise SettingsError(f"device {device!r} was asked for but torch sees no CUDA device")
 
 
 def check_compiler(device: str) -> None:
@@ -31,7 +32,7 @@ def check_compiler(device: str) -> None:
 
     compiler = os.environ.get("CXX", "g++")  # where Inductor looks first
     if not device.startswith("cuda") and shutil.which(compiler) is None:
-        raise ValueError(f"compiling on CPU needs a C++ compiler and {compiler!r} is not on PATH; install g++ "
+        raise SettingsError(f"compiling on CPU needs a C++ compiler and {compiler!r} is not on PATH; install g++ "
                          "(or set CXX), or train without --compile")
 
 

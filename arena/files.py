@@ -16,6 +16,8 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from arena.errors import ArenaError
+
 if TYPE_CHECKING:
     import pandas as pd
 
@@ -23,7 +25,7 @@ if TYPE_CHECKING:
 TEMPORARY = ".partial"  # the suffix of a file being written; never a finished result
 
 
-class OutputError(ValueError):
+class OutputError(ArenaError):
     """An output folder or file that cannot be used: it is a file, or it cannot be written (`reason`: why)."""
 
     def __init__(self, message: str, reason: str = "") -> None:

@@ -5,12 +5,14 @@ and landmark positions ``(L, 2, B)`` (no landmark in the four scenarios ever mov
 elementwise operation a long contiguous loop over worlds, which is what vectorises on a CPU. One step is a
 function of (state, actions) with no Python loop over worlds, agents or entity pairs: contacts are evaluated for
 every colliding pair at once and scattered back onto the agents with one incidence-matrix product.
-Constants are mpe2's ``World`` defaults, identical in the 2018 MPE.
+Constants are mpe2's ``World`` defaults, identical in the 2018 MPE. `Dynamics` scales them per agent (a shifted
+world for robustness tests); without it the step is exactly mpe2's.
 """
 
 from __future__ import annotations
 
 import itertools
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import torch
@@ -39,11 +41,33 @@ class Bodies:
     max_speed: tuple[float | None, ...] = ()  # per agent; () means no limit for any
 
 
+@dataclass(frozen=True)
+class Dynamics:
+    """Per-agent factors on the physics, agents in mpe2 order; 1 leaves a quantity as the scenario has it.
+    `mass` divides the forces on the agent (mpe2's ``p_force / mass``; every agent's mass is 1), `damping` scales
+    DAMPING, `accel` the movement sensitivity and `max_speed` the speed limit (where the agent has one)."""
+
+    mass: tuple[float, ...]
+    damping: tuple[float, ...]
+    accel: tuple[float, ...]
+    max_speed: tuple[float, ...]
+
+    @classmethod
+    def scaling(cls, num_agents: int, quantity: str, agents: Sequence[int], factor: float) -> Dynamics:
+        """`quantity` (a field name) of the agents at `agents` multiplied by `factor`, everything else as it is."""
+        factors = {name: (1.0,) * num_agents for name in QUANTITIES}
+        factors[quantity] = tuple(factor if i in agents else 1.0 for i in range(num_agents))
+        return cls(**factors)
+
+
+QUANTITIES = ("mass", "damping", "accel", "max_speed")
+
+
 class Physics:
     """Batched contact forces and integration for one scenario, on one dtype and device."""
 
     def __init__(self, bodies: Bodies, profile: Profile, dtype: torch.dtype, device: torch.device,
-                 blocks: int = 1) -> None:
+                 blocks: int = 1, dynamics: Dynamics | None = None) -> None:
         self.movable = bodies.movable
         self.blocks = blocks  # worlds in this many equal blocks, each computed as a batch of its own would be
         self.position_first = profile.position_first
@@ -73,6 +97,18 @@ class Physics:
         self.has_speed_limit = any(limit is not None for limit in limits)
         self.max_speed = torch.tensor([torch.inf if s is None else s for s in limits], dtype=dtype,
                                       device=device)[:, None, None]
+        self.mass: Tensor | None = None
+        self.damping: Tensor | None = None
+        if dynamics is not None:
+            def factors(values: tuple[float, ...]) -> Tensor:
+                if len(values) != num_agents:
+                    raise ValueError(f"dynamics need one factor per agent ({num_agents}), got {len(values)}")
+                return torch.tensor(values, dtype=dtype, device=device)[:, None, None]
+
+            self.accel = self.accel * factors(dynamics.accel)
+            self.max_speed = self.max_speed * factors(dynamics.max_speed)
+            self.mass = factors(dynamics.mass)
+            self.damping = DAMPING * factors(dynamics.damping)
 
     def movement(self, actions: Tensor) -> Tensor:
         """Movement force u (N, 2, B) from Box(0, 1, (5,)) actions (N, 5, B): [a2 - a1, a4 - a3] * accel."""
@@ -107,7 +143,10 @@ class Physics:
             force = force + self.contact_forces(agent_pos, landmark_pos)
         if self.position_first:  # mpe2: move with the old velocity
             agent_pos = agent_pos + agent_vel * DT
-        agent_vel = agent_vel * (1 - DAMPING) + force * DT  # mass is 1
+        if self.mass is None or self.damping is None:
+            agent_vel = agent_vel * (1 - DAMPING) + force * DT  # mass is 1
+        else:  # shifted: at factors of 1 the same floats, since x / 1 and 0.25 * 1 are exact
+            agent_vel = agent_vel * (1 - self.damping) + force / self.mass * DT
         if self.has_speed_limit:
             speed = agent_vel.square().sum(1, keepdim=True).sqrt()
             agent_vel = torch.where(speed > self.max_speed, agent_vel / speed * self.max_speed, agent_vel)

@@ -20,6 +20,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+from arena.errors import SettingsError
 from arena.settings import setting
 
 
@@ -49,7 +50,7 @@ def get_profile(name: str | Profile) -> Profile:
     try:
         return PROFILES[name]
     except KeyError:
-        raise ValueError(f"unknown profile {name!r}; valid profiles: {', '.join(PROFILES)}") from None
+        raise SettingsError(f"unknown profile {name!r}; valid profiles: {', '.join(PROFILES)}") from None
 
 
 def profile_setting() -> Any:

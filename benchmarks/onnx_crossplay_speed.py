@@ -24,7 +24,7 @@ import torch
 
 from agents.onnx_export import export_onnx
 from agents.onnx_import import ImportSettings, import_onnx
-from agents.policy import team_policy
+from agents.teams import team_policy
 from arena.configs import SET_SIZE
 from arena.scenarios import parse_list
 from tournaments.evaluation import EvaluationSettings, evaluate

@@ -41,6 +41,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
+from arena.errors import SettingsError
 from results.power import per_run_variance, runs_needed
 from results.runs import ScenarioRuns, victim_cells
 from results.statistics import (
@@ -60,7 +61,7 @@ ONE_SIDED = (1 - CONFIDENCE) / 2
 
 def check_margin(fraction: float) -> float:
     if not np.isfinite(fraction) or fraction <= 0:
-        raise ValueError(f"the equivalence margin must be a positive fraction of the trained-versus-random gap, "
+        raise SettingsError(f"the equivalence margin must be a positive fraction of the trained-versus-random gap, "
                          f"got {fraction}")
     return fraction
 

@@ -14,6 +14,7 @@ from typing import Any
 import pandas as pd
 import pyarrow.parquet as pq
 
+from arena.errors import ArenaError
 from arena.files import relative_path, write_csv
 from tournaments.population import label_path
 
@@ -42,7 +43,7 @@ LABELS = ["env", "normal_checkpoint", "normal_algo", "adversary_checkpoint", "ad
 SKIPPED = {"report", "disruptors", "intermediate", "cache"}
 
 
-class ReportError(ValueError):
+class ReportError(ArenaError):
     """Run directories that cannot be reported on: missing, malformed or inconsistent result files."""
 
 

@@ -19,6 +19,7 @@ from PIL import Image, ImageDraw, ImageFont
 
 from agents.baselines import RANDOM
 from arena.envs.frames import FrameDrawer, camera_range
+from arena.errors import SettingsError
 from arena.files import atomic_write_bytes
 from results.labels import BASELINES, algorithm_label, scenario_label
 from tournaments.evaluation import EvaluationSettings
@@ -76,7 +77,7 @@ def write_replay(match: Match, path: str | Path, size: int = SIZE) -> Path:
     """The match as an animated GIF or an MP4 (by `path`'s suffix), written atomically."""
     path = Path(path)
     if path.suffix not in FORMATS:
-        raise ValueError(f"{path}: a replay is written as {' or '.join(FORMATS)}; choose one of those suffixes")
+        raise SettingsError(f"{path}: a replay is written as {' or '.join(FORMATS)}; choose one of those suffixes")
     images = frames(match, size)
     if path.suffix == ".gif":
         first, *rest = [Image.fromarray(image) for image in images]
@@ -92,7 +93,7 @@ def _write_mp4(images: list[np.ndarray], path: Path) -> Path:
     from matplotlib.figure import Figure
 
     if not animation.writers.is_available("ffmpeg"):
-        raise ValueError(f"{path}: writing MP4 needs ffmpeg on PATH; install it, or write a .gif instead")
+        raise SettingsError(f"{path}: writing MP4 needs ffmpeg on PATH; install it, or write a .gif instead")
     height, width = images[0].shape[:2]
     figure = Figure(figsize=(width / 100, height / 100), dpi=100)
     axes = figure.add_axes((0, 0, 1, 1))
@@ -146,11 +147,11 @@ def replay(normal: str | Path, adversary: str | Path, config: int, settings: Eva
     (a checkpoint directory, or `random`) on configuration `config`, as the cross-play with `settings` plays
     it, written to `out` (.gif or .mp4)."""
     if Path(out).suffix not in FORMATS:
-        raise ValueError(f"{out}: a replay is written as {' or '.join(FORMATS)}; choose one of those suffixes")
+        raise SettingsError(f"{out}: a replay is written as {' or '.join(FORMATS)}; choose one of those suffixes")
     if scenario is None:
         named = [path for path in (normal, adversary) if str(path) != RANDOM]
         if not named:
-            raise ValueError("two random teams: give the scenario (--env)")
+            raise SettingsError("two random teams: give the scenario (--env)")
         scenario = team(named[0]).scenario
     match = record(team(normal, scenario), team(adversary, scenario), config, settings)
     return write_replay(match, out)

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import pandas as pd
 
+from arena.errors import SettingsError
 from arena.files import check_directory, relative_path, write_json, write_text
 from arena.locks import output_folder
 from arena.settings import setting
@@ -48,7 +49,7 @@ class ReportSettings:
     def __post_init__(self) -> None:
         check_margin(self.margin)
         if self.pairs not in PAIRS:
-            raise ValueError(f"unknown --pairs {self.pairs!r}; choose from {', '.join(PAIRS)}")
+            raise SettingsError(f"unknown --pairs {self.pairs!r}; choose from {', '.join(PAIRS)}")
 
 
 def rules(settings: ReportSettings, margins: dict[str, float]) -> str:

@@ -17,7 +17,9 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
+from arena.errors import SettingsError
 from results.labels import BASELINES
+from results.loading import ReportError
 from results.statistics import Cell, Estimate, RunDesign, run_mean
 
 PAIRS = ("cross-run", "co-trained", "all")
@@ -28,7 +30,7 @@ class ScenarioRuns:
         """`games`: one scenario's tidy cross-play episodes; `pairs`: which (normal run, adversary run) pairs a
         cell holds unless a call says otherwise (module docstring)."""
         if pairs not in PAIRS:
-            raise ValueError(f"unknown pairs {pairs!r}; choose from {', '.join(PAIRS)}")
+            raise SettingsError(f"unknown pairs {pairs!r}; choose from {', '.join(PAIRS)}")
         self.pairs = pairs
         # each role's codes, then one index over the runs of both roles (no copy of the label columns)
         found = [pd.factorize(games[f"{side}_sha256"]) for side in ("normal", "adversary")]
@@ -57,7 +59,7 @@ class ScenarioRuns:
         self.values = np.full((len(shas), len(shas), len(self.configs)), np.nan)
         flat = (normal_code.astype(np.int64) * len(shas) + adversary_code) * len(self.configs) + config_code
         if len(flat) and np.bincount(flat, minlength=self.values.size).max() > 1:
-            raise ValueError("duplicate results for the same normal team, adversary and configuration")
+            raise ReportError("duplicate results for the same normal team, adversary and configuration")
         self.values.reshape(-1)[flat] = games["normal_reward"].to_numpy(dtype=np.float64)
 
     def algorithms(self, side: str) -> set[str]:
@@ -111,7 +113,7 @@ def victim_cells(runs: pd.DataFrame, value: str) -> tuple[dict[str, Cell], RunDe
     algos = sorted(set(algo_of))
     series = runs.set_index(["victim_sha256", "disruptor_seed"])[value]
     if series.index.has_duplicates:
-        raise ValueError("duplicate results for the same victim and disruptor seed")
+        raise ReportError("duplicate results for the same victim and disruptor seed")
     full = series.reindex(pd.MultiIndex.from_product([victims, seeds])).to_numpy(dtype=np.float64)
     full = full.reshape(len(victims), len(seeds))
     cells = {}

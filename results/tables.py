@@ -19,6 +19,7 @@ import pandas as pd
 
 from arena.files import write_csv, write_text
 from results.labels import BASELINES, algorithm_label, algorithm_order, scenario_label, scenario_order
+from results.loading import ReportError
 from results.runs import ScenarioRuns, victim_cells
 from results.statistics import (
     CONFIDENCE,
@@ -46,7 +47,7 @@ def factor_array(rows: pd.DataFrame, axes: list[str], value: str) -> np.ndarray:
     """A tidy frame -> an array with one axis per factor in `axes` (NaN where a combination is missing)."""
     series = rows.set_index(axes)[value]
     if series.index.has_duplicates:
-        raise ValueError(f"duplicate results for the same {', '.join(axes)}")
+        raise ReportError(f"duplicate results for the same {', '.join(axes)}")
     levels = [sorted(rows[axis].unique()) for axis in axes]
     full = series.reindex(pd.MultiIndex.from_product(levels, names=axes))
     return full.to_numpy(dtype=np.float64).reshape([len(level) for level in levels])

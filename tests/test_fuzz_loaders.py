@@ -27,7 +27,7 @@ from hypothesis.extra import numpy as hnp
 from safetensors.torch import save
 
 from agents.checkpoint import FORMAT, FORMAT_VERSION, CheckpointError, checkpoint_meta, load_checkpoint
-from agents.policy import TeamPolicy
+from agents.teams import TeamPolicy
 from arena.configs import FIELDS, ConfigSet, ConfigSetError, load, load_set, read
 from arena.scenarios import get
 

@@ -57,3 +57,43 @@ def test_our_own_checkpoints_play_without_loading_onnx() -> None:
     statement = ("from tournaments.population import load_population; from tournaments.crossplay import plan; "
                  "[m.team('normal') for m in load_population(['zoo'])]")
     assert loaded_after(statement, ("onnx", "onnxruntime")) == []
+
+
+
+def runtime_nodes(tree: ast.AST) -> list[ast.AST]:
+    """Every node but those under `if TYPE_CHECKING:`, which never run."""
+    found, stack = [], [tree]
+    while stack:
+        node = stack.pop()
+        found.append(node)
+        if isinstance(node, ast.If) and isinstance(node.test, ast.Name) and node.test.id == "TYPE_CHECKING":
+            stack.extend(node.orelse)
+        else:
+            stack.extend(ast.iter_child_nodes(node))
+    return found
+
+
+def module_imports(path: Path) -> set[str]:
+    """The first-party modules a module imports when it runs, lazy imports included (`from a.b import c` is
+    a.b.c where that is a module, else a.b)."""
+    found = set()
+    for node in runtime_nodes(ast.parse(path.read_text())):
+        names = []
+        if isinstance(node, ast.Import):
+            names = [alias.name for alias in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            names = [f"{node.module}.{alias.name}" if (ROOT / Path(*f"{node.module}.{alias.name}".split(".")))
+                     .with_suffix(".py").is_file() else node.module for alias in node.names]
+        found |= {name for name in names if name.split(".")[0] in LAYERS}
+    return found
+
+
+def test_no_two_modules_import_each_other_even_lazily() -> None:
+    """A lazy import is still a circle: the two modules cannot be understood or changed apart. A package and
+    its own submodules (a registry and its members) are the exception."""
+    modules = {".".join(path.relative_to(ROOT).with_suffix("").parts).removesuffix(".__init__"): path
+               for package in LAYERS for path in (ROOT / package).rglob("*.py")}
+    graph = {name: module_imports(path) & set(modules) - {name} for name, path in modules.items()}
+    circles = sorted((a, b) for a, imported in graph.items() for b in imported
+                     if a < b and a in graph.get(b, ()) and not b.startswith(f"{a}."))
+    assert circles == []

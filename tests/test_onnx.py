@@ -18,8 +18,8 @@ from agents.model_zoo import ZOO_DIR
 from agents.onnx_export import export_onnx
 from agents.onnx_import import ImportSettings, import_onnx
 from agents.onnx_models import OnnxModelError, read_actor
-from agents.policy import TeamPolicy, team_policy
 from agents.sampling import softmax
+from agents.teams import TeamPolicy, team_policy
 from arena.configs import load
 from arena.envs import make
 from arena.scenarios import get

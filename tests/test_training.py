@@ -11,11 +11,13 @@ import torch
 from safetensors.torch import load_file
 
 from agents.checkpoint import CheckpointError, load_checkpoint, sha256_file
+from agents.errors import TrainingStateError
 from agents.learner import Hyperparameters
-from agents.policy import load_policy
+from agents.teams import load_policy
 from agents.training import TrainConfig, train
 from arena.configs import load
 from arena.envs import make
+from arena.files import OutputError
 
 TINY = Hyperparameters(batch_size=64, buffer_size=20_000, learning_starts=500)
 
@@ -97,12 +99,12 @@ def test_resume_continues_bit_for_bit(tmp_path) -> None:
 
 def test_refuses_to_overwrite_or_resume_the_wrong_run(tmp_path) -> None:
     out = train(tiny(), tmp_path / "run")
-    with pytest.raises(CheckpointError, match="already holds a run"):
+    with pytest.raises(OutputError, match="already holds a run"):
         train(tiny(), out)
-    with pytest.raises(CheckpointError, match="other settings"):
+    with pytest.raises(TrainingStateError, match="other settings"):
         train(tiny(seed=5), out, resume=True)
     (out / "training_state.safetensors").unlink()  # a finished checkpoint without its state (a zoo member)
-    with pytest.raises(CheckpointError, match="no resumable training state"):
+    with pytest.raises(TrainingStateError, match="no resumable training state"):
         train(tiny(), out, resume=True)
     fresh = train(tiny(), tmp_path / "empty", resume=True)  # nothing to resume: the run starts
     assert weights(fresh).keys() == weights(out).keys()

@@ -28,6 +28,7 @@ import numpy as np
 
 import arena
 from arena.array_files import NUMBER_KINDS, ArrayFileError, read_npz, write_npz
+from arena.errors import ArenaError
 from arena.files import TEMPORARY
 from arena.locks import exclusive
 
@@ -41,7 +42,7 @@ ARRAY = "__array__"  # in the document, {ARRAY: name} stands for the archive's a
 ENTRY_LIMIT = 256 << 20  # bytes of arrays one entry may declare (a disruptor run holds well under 1 MB)
 
 
-class CacheError(ValueError):
+class CacheError(ArenaError):
     """A cache entry that cannot be used: not a data-only archive, damaged, or stored under another key."""
 
 

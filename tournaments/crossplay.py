@@ -21,7 +21,7 @@ import pandas as pd
 import torch
 
 from agents.checkpoint import Checkpoint
-from agents.policy import team_policy
+from agents.teams import team_policy
 from arena.configs import load
 from arena.files import check_directory, relative_path, write_csv, write_json, write_parquet
 from arena.locks import output_folder

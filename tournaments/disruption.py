@@ -34,11 +34,12 @@ from torch import Tensor
 
 from agents.checkpoint import Checkpoint, checkpoint_meta, write_checkpoint
 from agents.learner import Hyperparameters, Learner
-from agents.policy import TeamPolicy
 from agents.rollout import Rollout
+from agents.teams import TeamPolicy
 from arena.configs import SET_SIZE, load
 from arena.devices import device_setting
 from arena.envs import BatchedEnv
+from arena.errors import SettingsError
 from arena.files import check_directory, relative_path, write_csv, write_json
 from arena.locks import output_folder
 from arena.profiles import profile_setting
@@ -75,9 +76,9 @@ class DisruptSettings:
         for name in ("episodes", "eval_every", "num_envs"):
             value = getattr(self, name)
             if not isinstance(value, int) or value < 1:
-                raise ValueError(f"{name.replace('_', '-')} must be a positive integer, got {value!r}")
+                raise SettingsError(f"{name.replace('_', '-')} must be a positive integer, got {value!r}")
         if self.patience < 0 or self.tolerance < 0:
-            raise ValueError("patience and tolerance must be zero or positive")
+            raise SettingsError("patience and tolerance must be zero or positive")
         self.evaluation(self.configs)  # validates configs, profile, device
 
     def evaluation(self, count: int) -> EvaluationSettings:
@@ -363,12 +364,12 @@ def run(victim: str, paths: Sequence[str | Path], seeds: Sequence[int], settings
     (from a thread that watches the workers)."""
     out, execution = Path(out), execution or Execution()
     if not seeds or min(seeds) < 0:
-        raise ValueError(f"disruptor seeds must be zero or positive, got {list(seeds)}")
+        raise SettingsError(f"disruptor seeds must be zero or positive, got {list(seeds)}")
     check_directory(out)
     victims = population.victims(victim, paths, scenarios)
     for member in victims:
         if member.checkpoint.models:
-            raise ValueError(f"{member.label}: its normal team runs as ONNX graphs in onnxruntime; a disruptor "
+            raise SettingsError(f"{member.label}: its normal team runs as ONNX graphs in onnxruntime; a disruptor "
                              "trains against stacked weights, which `arena import onnx` makes of plain MLPs")
     by_label = {m.label: m for m in victims}
     started = time.perf_counter()

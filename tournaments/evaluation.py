@@ -20,33 +20,22 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import Protocol
 
 import numpy as np
 import torch
 from torch import Tensor
 
 from agents.sampling import softmax
+from agents.teams import Team
 from arena.configs import SET_SIZE, ConfigSet, load
 from arena.devices import check_device, device_setting
 from arena.envs import MAX_CYCLES, BatchedEnv, make
+from arena.errors import SettingsError
 from arena.profiles import get_profile, profile_setting
 from arena.scenarios import get
 from arena.settings import setting
 
 BLOCK = SET_SIZE
-
-
-class Team(Protocol):
-    """What the evaluator needs of a team: its agents (a subset of the scenario's) and their logits, or their
-    actions where `outputs_actions` (imported networks that act directly; they are taken as they are)."""
-
-    agents: list[str]
-    outputs_actions: bool
-
-    def logits(self, obs: dict[str, Tensor]) -> Tensor:
-        """(K, B, act_dim) for the team's K agents, in `agents` order."""
-        ...
 
 
 @dataclass(frozen=True)
@@ -62,9 +51,9 @@ class EvaluationSettings:
 
     def __post_init__(self) -> None:
         if not isinstance(self.count, int) or not 1 <= self.count <= SET_SIZE:
-            raise ValueError(f"the number of configurations must be between 1 and {SET_SIZE}, got {self.count!r}")
+            raise SettingsError(f"the number of configurations must be between 1 and {SET_SIZE}, got {self.count!r}")
         if self.dtype not in ("float32", "float64"):
-            raise ValueError(f"dtype must be float32 or float64, got {self.dtype!r}")
+            raise SettingsError(f"dtype must be float32 or float64, got {self.dtype!r}")
         get_profile(self.profile)
         check_device(self.device)
 
@@ -111,7 +100,7 @@ def evaluate(scenario: str, normal: Team, adversary: Team, settings: EvaluationS
     spec = get(scenario)
     configs = load(spec.name) if configs is None else configs
     if settings.count > len(configs):
-        raise ValueError(f"{spec.name}: {settings.count} configurations asked for, the set has {len(configs)}")
+        raise SettingsError(f"{spec.name}: {settings.count} configurations asked for, the set has {len(configs)}")
     dtype = getattr(torch, settings.dtype)
     device = torch.device(settings.device)
     if sorted(normal.agents) != sorted(spec.normal_team) or sorted(adversary.agents) != sorted(spec.adversary_team):

@@ -23,7 +23,8 @@ from agents.baselines import RANDOM, random_checkpoint
 from agents.checkpoint import META, WEIGHTS, Checkpoint, CheckpointError, load_checkpoint
 from agents.model_zoo import ZOO_DIR, ZooError
 from agents.model_zoo import checkpoints as zoo_checkpoints
-from agents.policy import TeamPolicy, team_policy
+from agents.teams import TeamPolicy, team_policy
+from arena.errors import ArenaError
 from arena.files import relative_path
 from arena.scenarios import NAMES
 
@@ -35,7 +36,7 @@ ZOO = "zoo"  # the name of the shipped zoo's members as a population path
 ZOO_ALPHA = "zoo-alpha"  # the name of its alpha-sensitivity members (M3DDPG at the grid's other alphas)
 
 
-class PopulationError(ValueError):
+class PopulationError(ArenaError):
     """A population that cannot be used: a path that does not exist, or no team for a requested scenario."""
 
 

@@ -18,10 +18,12 @@ import torch
 from pettingzoo.utils.env_logger import EnvLogger
 
 from agents.sampling import softmax
+from agents.teams import Team
 from arena.configs import SET_SIZE, load
 from arena.envs import MAX_CYCLES
+from arena.errors import SettingsError
 from arena.scenarios import get
-from tournaments.evaluation import EpisodeReturns, Team, uniforms
+from tournaments.evaluation import EpisodeReturns, uniforms
 
 
 @contextmanager
@@ -53,9 +55,9 @@ def reference_evaluate(scenario: str, normal_team: Team, adversary_team: Team, c
     from arena.configs.reference import impose, mpe2_env  # loads mpe2
 
     if not 1 <= count <= SET_SIZE:
-        raise ValueError(f"the number of configurations must be between 1 and {SET_SIZE}, got {count!r}")
+        raise SettingsError(f"the number of configurations must be between 1 and {SET_SIZE}, got {count!r}")
     if dtype not in ("float32", "float64"):
-        raise ValueError(f"dtype must be float32 or float64, got {dtype!r}")
+        raise SettingsError(f"dtype must be float32 or float64, got {dtype!r}")
     spec = get(scenario)
     torch_dtype, numpy_dtype = getattr(torch, dtype), getattr(np, dtype)
     configs = load(spec.name)

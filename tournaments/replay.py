@@ -17,6 +17,7 @@ from torch import Tensor
 
 from arena.configs import SET_SIZE
 from arena.envs import BatchedEnv
+from arena.errors import SettingsError
 from arena.scenarios import NAMES, WorldState, get
 from tournaments.evaluation import EvaluationSettings, evaluate
 from tournaments.population import Member, PopulationError, for_scenario, load_population
@@ -51,7 +52,7 @@ def record(normal: Member, adversary: Member, config: int, settings: EvaluationS
                               f"{adversary.label} ({adversary.scenario})")
     spec = get(normal.scenario)
     if not 0 <= config < SET_SIZE:
-        raise ValueError(f"configuration {config} is not in the fixed set (0-{SET_SIZE - 1})")
+        raise SettingsError(f"configuration {config} is not in the fixed set (0-{SET_SIZE - 1})")
     normal_rows = [spec.agents.index(agent) for agent in spec.normal_team]
     adversary_rows = [spec.agents.index(agent) for agent in spec.adversary_team]
     states: list[WorldState] = []

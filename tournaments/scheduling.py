@@ -23,6 +23,7 @@ from typing import Any, Generic, TypeVar
 
 from joblib import Parallel, delayed, parallel_config
 
+from arena.errors import SchedulerError, SettingsError
 from arena.files import atomic_write_bytes
 from arena.settings import setting
 from tournaments.caching import DEFAULT_CACHE, CachedFunction, CacheError
@@ -49,7 +50,7 @@ class Execution:
         object.__setattr__(self, "cache", Path(self.cache))
         check_backend(self.backend, self.scheduler, self.n_jobs)
         if not isinstance(self.batch, int) or self.batch < 1:
-            raise ValueError(f"--batch must be a positive integer, got {self.batch!r}")
+            raise SettingsError(f"--batch must be a positive integer, got {self.batch!r}")
 
     @property
     def n_jobs(self) -> int:
@@ -81,14 +82,14 @@ def _execute(index: int, function: Callable[..., Any], args: Sequence[Any], thre
 def check_backend(backend: str, scheduler: str | None, jobs: int) -> None:
     """ValueError with an actionable message for settings that cannot run."""
     if backend not in BACKENDS:
-        raise ValueError(f"unknown backend {backend!r}; choose from {', '.join(BACKENDS)}")
+        raise SettingsError(f"unknown backend {backend!r}; choose from {', '.join(BACKENDS)}")
     if backend == "dask" and not scheduler:
-        raise ValueError("--backend dask needs --scheduler tcp://HOST:PORT (the address of a running dask "
+        raise SettingsError("--backend dask needs --scheduler tcp://HOST:PORT (the address of a running dask "
                          "scheduler)")
     if backend == "loky" and scheduler:
-        raise ValueError("--scheduler is only used with --backend dask")
+        raise SettingsError("--scheduler is only used with --backend dask")
     if jobs < 1:
-        raise ValueError(f"--jobs must be at least 1, got {jobs}")
+        raise SettingsError(f"--jobs must be at least 1, got {jobs}")
 
 
 def run_jobs(jobs: Sequence[Job[Id]], execution: Execution) -> Iterator[tuple[Id, Any, bool]]:
@@ -160,7 +161,7 @@ def run_calls(calls: Sequence[tuple[Callable[..., Any], Sequence[Any]]], executi
             try:
                 stack.enter_context(Client(execution.scheduler, timeout="10s"))
             except OSError as error:
-                raise ConnectionError(f"cannot reach the dask scheduler at {execution.scheduler}: {error}") from None
+                raise SchedulerError(f"cannot reach the dask scheduler at {execution.scheduler}: {error}") from None
             stack.enter_context(parallel_config(backend="dask", wait_for_workers_timeout=60))
             n_jobs, threads = -1, None  # dask's workers limit their own threads (OMP_NUM_THREADS=1)
         else:

@@ -46,9 +46,10 @@ from agents.algorithms import ALGORITHMS
 from agents.checkpoint import load_checkpoint
 from agents.learner import Hyperparameters
 from agents.model_zoo import ZOO_DIR, Entry, ZooError, add_member, member_dir, read_manifest
-from agents.policy import TeamPolicy
+from agents.teams import TeamPolicy
 from agents.training import STATE, STATE_META, Diverged, TrainConfig, batch_problem, train_runs
 from arena.configs import SET_SIZE, ConfigSet
+from arena.errors import SettingsError
 from arena.files import atomic_write_bytes, write_csv
 from arena.scenarios import NAMES
 from arena.settings import setting
@@ -85,25 +86,25 @@ class ZooPlan:
     def __post_init__(self) -> None:
         unknown = sorted(set(self.scenarios) - set(NAMES)) or sorted(set(self.algorithms) - set(ALGORITHMS))
         if unknown:
-            raise ValueError(f"unknown scenario or algorithm {unknown[0]!r}; choose from {', '.join(NAMES)} and "
+            raise SettingsError(f"unknown scenario or algorithm {unknown[0]!r}; choose from {', '.join(NAMES)} and "
                              f"{', '.join(ALGORITHMS)}")
         for name in ("scenarios", "algorithms", "seeds", "alpha_grid", "selection_seeds", "selection_opponent_seeds",
                      "sensitivity_seeds"):
             values = getattr(self, name)
             if len(set(values)) != len(values) or (not values and name in ("scenarios", "algorithms", "seeds")):
-                raise ValueError(f"{name.replace('_', '-')} must list distinct values, got {values!r}")
+                raise SettingsError(f"{name.replace('_', '-')} must list distinct values, got {values!r}")
         if not all(alpha > 0 for alpha in self.alpha_grid) or not 1 <= self.selection_configs <= SET_SIZE:
-            raise ValueError(f"alphas must be positive and selection-configs between 1 and {SET_SIZE}")
+            raise SettingsError(f"alphas must be positive and selection-configs between 1 and {SET_SIZE}")
         if "m3ddpg" in self.algorithms and ("maddpg" not in self.algorithms or not self.alpha_grid
                                             or not self.selection_seeds):
-            raise ValueError("m3ddpg members need maddpg members, an alpha grid and selection seeds to choose alpha")
+            raise SettingsError("m3ddpg members need maddpg members, an alpha grid and selection seeds to choose alpha")
         if set(self.seeds) & set(self.selection_seeds) or set(self.sensitivity_seeds) & set(self.selection_seeds):
-            raise ValueError("selection seeds must differ from the zoo's seeds and the sensitivity seeds")
+            raise SettingsError("selection seeds must differ from the zoo's seeds and the sensitivity seeds")
         if "m3ddpg" in self.algorithms and not set(self.selection_opponent_seeds) & set(self.seeds):
-            raise ValueError(f"no seed of selection-opponent-seeds {self.selection_opponent_seeds!r} is among the "
+            raise SettingsError(f"no seed of selection-opponent-seeds {self.selection_opponent_seeds!r} is among the "
                              f"seeds {self.seeds!r}: the selection runs need MADDPG members to be scored against")
         if self.selection_first_config < SET_SIZE:  # the fixed sets are mpe2 seeds 0 .. SET_SIZE - 1
-            raise ValueError(f"held-out configurations must come from mpe2 seeds the fixed sets do not use "
+            raise SettingsError(f"held-out configurations must come from mpe2 seeds the fixed sets do not use "
                              f"(>= {SET_SIZE})")
         TrainConfig(self.scenarios[0], episodes=self.episodes, num_envs=self.num_envs, profile=self.profile)
 
@@ -335,7 +336,7 @@ def build(plan: ZooPlan, execution: Execution, zoo: Path = ZOO_DIR, work: Path =
     manifest. The plan in effect is written to the zoo; a zoo built from another plan is refused."""
     plan_path = zoo / PLAN
     if plan_path.exists() and not plan.extends(json.loads(plan_path.read_text())):
-        raise ValueError(f"{plan_path}: the zoo was built from another plan; pass the same settings (more --seeds "
+        raise SettingsError(f"{plan_path}: the zoo was built from another plan; pass the same settings (more --seeds "
                          "or --sensitivity-seeds may be added), or build into another --zoo")
     zoo.mkdir(parents=True, exist_ok=True)
     atomic_write_bytes(plan_path, (json.dumps(plan.as_dict(), indent=2) + "\n").encode())

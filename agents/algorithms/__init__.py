@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING, ClassVar
 import torch
 from torch import Tensor
 
+from arena.errors import SettingsError
 from arena.scenarios import ScenarioSpec
 
 if TYPE_CHECKING:
@@ -73,7 +74,7 @@ def register(algorithm: type[Algorithm]) -> type[Algorithm]:
 
 def check_algorithm(name: str) -> type[Algorithm]:
     if name not in ALGORITHMS:
-        raise ValueError(f"unknown algorithm {name!r}; choose from {', '.join(ALGORITHMS)}")
+        raise SettingsError(f"unknown algorithm {name!r}; choose from {', '.join(ALGORITHMS)}")
     return ALGORITHMS[name]
 
 

@@ -51,11 +51,14 @@ def fail(message: str) -> NoReturn:
 
 @contextmanager
 def one_line_errors() -> Iterator[None]:
-    """The library refuses bad input with ValueError (CheckpointError, PopulationError, OutputError, ... are
-    ValueErrors) and an unreachable cluster with ConnectionError, each with a message that says what to do."""
+    """The library refuses bad input with its own error types (`arena.errors.ArenaError`: CheckpointError,
+    PopulationError, OutputError, SchedulerError, ...), each with a message that says what to do; any other
+    exception is a bug and keeps its traceback."""
+    from arena.errors import ArenaError
+
     try:
         yield
-    except (ValueError, ConnectionError) as error:
+    except ArenaError as error:
         fail(str(error))
 
 

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from arena.array_files import ArrayFileError, read_npz, write_npz
+from arena.errors import ArenaError
 from arena.scenarios import canonical_name, get
 
 SET_SIZE = 2500
@@ -28,7 +29,7 @@ FILE_LIMIT = 64 << 20  # bytes of arrays a configuration file may declare (a shi
 MANIFEST_LIMIT = 1 << 20
 
 
-class ConfigSetError(ValueError):
+class ConfigSetError(ArenaError):
     """A configuration set file or array that is missing, malformed or does not match its hash."""
 
 

@@ -18,7 +18,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from arena.physics import Physics
+from arena.physics import Dynamics, Physics
 from arena.profiles import Profile, get_profile
 from arena.scenarios import RULES, ScenarioSpec, WorldState, canonical_name
 
@@ -45,7 +45,8 @@ class BatchedEnv:
 
     def __init__(self, scenario: str, num_envs: int, profile: str | Profile = "mpe2",
                  dtype: torch.dtype = torch.float32, device: str | torch.device = "cpu",
-                 seed: int | Sequence[int] | None = None, max_cycles: int = MAX_CYCLES, compile: bool = False) -> None:
+                 seed: int | Sequence[int] | None = None, max_cycles: int = MAX_CYCLES, compile: bool = False,
+                 dynamics: Dynamics | None = None) -> None:
         if not isinstance(num_envs, int) or num_envs < 1:
             raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
         seeds = [seed] if seed is None or isinstance(seed, int) else list(seed)
@@ -63,7 +64,7 @@ class BatchedEnv:
         self.device = torch.device(device)
         self.max_cycles = max_cycles
         self.rules = rules(self.profile, dtype, self.device)
-        self.physics = Physics(self.spec.bodies, self.profile, dtype, self.device, blocks=len(seeds))
+        self.physics = Physics(self.spec.bodies, self.profile, dtype, self.device, blocks=len(seeds), dynamics=dynamics)
         # unseeded envs take their seed from torch's global generator, so torch.manual_seed makes them repeatable.
         # Several seeds split the worlds into equal blocks, block r drawn from stream r: K runs' worlds as one env,
         # each run's draws what they would be in an env of its own
@@ -244,9 +245,11 @@ class BatchedEnv:
 
 def make(scenario: str, num_envs: int = 1, profile: str | Profile = "mpe2", dtype: torch.dtype = torch.float32,
          device: str | torch.device = "cpu", seed: int | Sequence[int] | None = None,
-         compile: bool = False) -> BatchedEnv:
-    """A batched env of a scenario (canonical name or mpe2 id); see `BatchedEnv`."""
-    return BatchedEnv(scenario, num_envs, profile=profile, dtype=dtype, device=device, seed=seed, compile=compile)
+         compile: bool = False, dynamics: Dynamics | None = None) -> BatchedEnv:
+    """A batched env of a scenario (canonical name or mpe2 id); see `BatchedEnv`. `dynamics` shifts its physics
+    (`arena.physics.Dynamics`)."""
+    return BatchedEnv(scenario, num_envs, profile=profile, dtype=dtype, device=device, seed=seed, compile=compile,
+                      dynamics=dynamics)
 
 
 def to_pettingzoo(scenario: str, profile: str | Profile = "mpe2", seed: int | None = None,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from arena.errors import SettingsError
 from arena.scenarios import covert_communication, keep_away, physical_deception, predator_prey
 from arena.scenarios.base import Rules, ScenarioSpec, WorldState
 
@@ -30,7 +31,7 @@ def canonical_name(name: str) -> str:
     if name in ALIASES:
         return ALIASES[name]
     valid = ", ".join(f"{n} ({SCENARIOS[n].mpe2_id})" for n in NAMES)
-    raise ValueError(f"unknown scenario {name!r}; valid scenarios: {valid}")
+    raise SettingsError(f"unknown scenario {name!r}; valid scenarios: {valid}")
 
 
 def get(name: str) -> ScenarioSpec:
@@ -43,7 +44,7 @@ def parse_list(names: str) -> list[str]:
         return list(NAMES)
     picked = [canonical_name(part.strip()) for part in names.split(",") if part.strip()]
     if not picked:
-        raise ValueError("no scenario given; use 'all' or a comma-separated list")
+        raise SettingsError("no scenario given; use 'all' or a comma-separated list")
     return list(dict.fromkeys(picked))
 
 

@@ -1,21 +1,47 @@
-"""Team policies loaded from checkpoints: observations in, actions out, outside any training code."""
+"""The team interface: what a team is to the evaluator and the training loop, the sides a team is drawn from,
+and the factory that builds one from any checkpoint.
+
+A team is a set of a scenario's agents with one network per agent: `logits(obs)` gives the stacked outputs,
+`act(obs)` the actions. Our checkpoints, imported plain MLPs and the untrained baselines (`agents.baselines`,
+checkpoints of zero weights) play as stacked weights (`TeamPolicy`, here); imported ONNX graphs of any other
+shape play through onnxruntime (`agents.onnx_team.OnnxTeam`, loaded only for such checkpoints). Both take their
+side's agents from `Checkpoint.side_agents` and their actions from `agents.sampling.actions_of`.
+"""
 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Protocol
 
 import torch
 from torch import Tensor
 
-from agents.checkpoint import Checkpoint, CheckpointError, load_checkpoint
+from agents.checkpoint import SIDES, Checkpoint, CheckpointError, load_checkpoint
 from agents.ensemble import EnsembleMLP
-from agents.sampling import gumbel_softmax, softmax
+from agents.sampling import actions_of
 
 if TYPE_CHECKING:
     from agents.onnx_team import OnnxTeam
 
-SIDES = ("normal", "adversary", "all")
+
+class Team(Protocol):
+    """What the evaluator needs of a team: its agents (a subset of the scenario's) and their logits, or their
+    actions where `outputs_actions` (imported networks that act directly; they are taken as they are)."""
+
+    agents: list[str]
+    outputs_actions: bool
+
+    def logits(self, obs: dict[str, Tensor]) -> Tensor:
+        """(K, B, act_dim) for the team's K agents, in `agents` order."""
+        ...
+
+
+class ActingTeam(Team, Protocol):
+    """A team that also samples its own actions: what a training run's frozen members are."""
+
+    def act(self, obs: dict[str, Tensor], generator: torch.Generator | None = None,
+            deterministic: bool = False) -> dict[str, Tensor]:
+        ...
 
 
 class TeamPolicy:
@@ -28,14 +54,12 @@ class TeamPolicy:
 
     def __init__(self, checkpoint: Checkpoint, side: str = "all", dtype: torch.dtype = torch.float32,
                  device: str | torch.device = "cpu") -> None:
-        if side not in SIDES:
-            raise ValueError(f"side must be one of {', '.join(SIDES)}, got {side!r}")
+        self.agents = checkpoint.side_agents(side)
         if checkpoint.models:
             raise CheckpointError(f"{checkpoint.path}: its actors are ONNX models for onnxruntime, not weights; "
-                                  "take its team with agents.policy.team_policy")
+                                  "take its team with agents.teams.team_policy")
         self.checkpoint = checkpoint
         self.side = side
-        self.agents = [a.name for a in checkpoint.agents if side == "all" or a.role == side]
         self.outputs_actions = checkpoint.outputs_actions(self.agents)
         self.obs_dims = {a.name: a.obs_dim for a in checkpoint.agents}
         self.max_obs = max(self.obs_dims[agent] for agent in self.agents)
@@ -51,7 +75,7 @@ class TeamPolicy:
         return self.checkpoint.algorithm(self.side) if self.side != "all" else "mixed"
 
     def logits(self, obs: dict[str, Tensor]) -> Tensor:
-        """(K, B, act_dim) for the team's K agents."""
+        """(K, B, act_dim) for the team's K agents; differentiable in the observations (the weights are not)."""
         padded = torch.stack([torch.nn.functional.pad(obs[agent], (0, self.max_obs - obs[agent].shape[-1]))
                               for agent in self.agents])
         return self.network(padded)
@@ -63,19 +87,10 @@ class TeamPolicy:
                         strict=True))
 
 
-def actions_of(outputs: Tensor, outputs_actions: bool, generator: torch.Generator | None,
-               deterministic: bool) -> Tensor:
-    """A team's actions from its networks' outputs: Gumbel-softmax samples or softmax of logits, or the outputs
-    themselves where the networks act directly."""
-    if outputs_actions:
-        return outputs
-    return softmax(outputs) if deterministic else gumbel_softmax(outputs, generator)
-
-
 def team_policy(checkpoint: Checkpoint, side: str = "all", dtype: torch.dtype = torch.float32,
                 device: str | torch.device = "cpu") -> TeamPolicy | OnnxTeam:
-    """The team of any checkpoint: stacked weights (ours, and imported plain MLPs) as a TeamPolicy, imported
-    ONNX models of other graphs as an `agents.onnx_team.OnnxTeam` run by onnxruntime."""
+    """The team of any checkpoint: stacked weights (ours, imported plain MLPs, the baselines) as a TeamPolicy,
+    imported ONNX models of other graphs as an `agents.onnx_team.OnnxTeam` run by onnxruntime."""
     if checkpoint.models:
         from agents.onnx_team import OnnxTeam  # onnxruntime loads only for such teams
 
@@ -87,3 +102,6 @@ def load_policy(path: str | Path, side: str = "all", dtype: torch.dtype = torch.
                 device: str | torch.device = "cpu") -> TeamPolicy | OnnxTeam:
     """A checkpoint's normal team, adversary team or all agents (validated on load), as `team_policy` makes it."""
     return team_policy(load_checkpoint(path), side, dtype, device)
+
+
+__all__ = ["SIDES", "ActingTeam", "Team", "TeamPolicy", "load_policy", "team_policy"]
