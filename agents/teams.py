@@ -10,6 +10,7 @@ side's agents from `Checkpoint.side_agents` and their actions from `agents.sampl
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Protocol
 
@@ -19,6 +20,7 @@ from torch import Tensor
 from agents.checkpoint import SIDES, Checkpoint, CheckpointError, load_checkpoint
 from agents.ensemble import EnsembleMLP
 from agents.sampling import actions_of
+from arena.errors import SettingsError
 
 if TYPE_CHECKING:
     from agents.onnx_team import OnnxTeam
@@ -53,8 +55,11 @@ class TeamPolicy:
     """
 
     def __init__(self, checkpoint: Checkpoint, side: str = "all", dtype: torch.dtype = torch.float32,
-                 device: str | torch.device = "cpu") -> None:
-        self.agents = checkpoint.side_agents(side)
+                 device: str | torch.device = "cpu", only: Sequence[str] | None = None) -> None:
+        """`only`: these agents of the side (a traitor's teammates), in the side's order."""
+        self.agents = [a for a in checkpoint.side_agents(side) if only is None or a in only]
+        if not self.agents:
+            raise SettingsError(f"{checkpoint.path}: no agent of its {side} side among {list(only or ())}")
         if checkpoint.models:
             raise CheckpointError(f"{checkpoint.path}: its actors are ONNX models for onnxruntime, not weights; "
                                   "take its team with agents.teams.team_policy")
@@ -87,6 +92,30 @@ class TeamPolicy:
                         strict=True))
 
 
+class Lineup:
+    """Agents of several teams playing as one (a traitor among its frozen teammates, a training run's frozen
+    teammates beside its frozen opponents): their outputs stacked and their actions merged, in the order given.
+    The parts' networks must all give logits or all give actions."""
+
+    def __init__(self, *parts: Team) -> None:
+        kinds = {part.outputs_actions for part in parts}
+        if len(kinds) != 1:
+            raise SettingsError("a lineup needs teams whose networks all give logits or all give actions")
+        self.parts = parts
+        self.agents = [agent for part in parts for agent in part.agents]
+        self.outputs_actions = kinds.pop()
+
+    def logits(self, obs: dict[str, Tensor]) -> Tensor:
+        return torch.cat([part.logits(obs) for part in self.parts])
+
+    @torch.no_grad()
+    def act(self, obs: dict[str, Tensor], generator: torch.Generator | None = None,
+            deterministic: bool = False) -> dict[str, Tensor]:
+        """Each part's actions in turn, drawn from one generator."""
+        return dict(zip(self.agents, actions_of(self.logits(obs), self.outputs_actions, generator, deterministic),
+                        strict=True))
+
+
 def team_policy(checkpoint: Checkpoint, side: str = "all", dtype: torch.dtype = torch.float32,
                 device: str | torch.device = "cpu") -> TeamPolicy | OnnxTeam:
     """The team of any checkpoint: stacked weights (ours, imported plain MLPs, the baselines) as a TeamPolicy,
@@ -104,4 +133,4 @@ def load_policy(path: str | Path, side: str = "all", dtype: torch.dtype = torch.
     return team_policy(load_checkpoint(path), side, dtype, device)
 
 
-__all__ = ["SIDES", "ActingTeam", "Team", "TeamPolicy", "load_policy", "team_policy"]
+__all__ = ["SIDES", "ActingTeam", "Lineup", "Team", "TeamPolicy", "load_policy", "team_policy"]

@@ -26,7 +26,7 @@ import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, Protocol
 
 import pandas as pd
 import torch
@@ -177,13 +177,37 @@ def train_disruptor_batch(kwargs: Sequence[dict[str, Any]]) -> list[dict[str, An
 def train_disruptors(keys: Sequence[dict[str, Any]], victims: Sequence[Checkpoint],
                      progress: Sequence[Callable[[dict[str, Any]], None] | None]) -> list[dict[str, Any]]:
     """Disruptor runs of one scenario, settings and network size trained as one batch (`Disruptors`), each
-    run's result that of `train_disruptor` alone: a run that stops early (the convergence rule) keeps the
-    result it had then, while its rows go on computing with the others'."""
+    run's result that of `train_disruptor` alone."""
     settings = DisruptSettings.from_dict(keys[0]["settings"])
-    runs = Disruptors(victims, [key["seed"] for key in keys], settings)
+    return train_frozen_runs(Disruptors(victims, [key["seed"] for key in keys], settings), settings, progress)
+
+
+class FrozenRuns(Protocol):
+    """A batch of runs that learn against frozen teams (disruptors, `tournaments.traitors`), as
+    `train_frozen_runs` trains them: a `Rollout` that can evaluate each run's frozen team against its learners
+    and give each run's complete checkpoint."""
+
+    runs: int
+    episodes: int
+    update_rounds: int
+
+    def run_batch(self, episodes: int) -> Tensor: ...
+
+    def evaluate(self, run: int, count: int) -> EpisodeReturns: ...
+
+    def checkpoint_meta(self, run: int, wall_time: float) -> dict[str, Any]: ...
+
+    def actor_tensors(self, run: int) -> dict[str, Tensor]: ...
+
+
+def train_frozen_runs(runs: FrozenRuns, settings: DisruptSettings,
+                      progress: Sequence[Callable[[dict[str, Any]], None] | None]) -> list[dict[str, Any]]:
+    """Train every run of the batch with its learning curve (the module docstring's), each run's result that of
+    the run alone: a run that stops early (the convergence rule) keeps the result it had then, while its rows go
+    on computing with the others'."""
     started = time.perf_counter()
-    curves: list[dict[str, list[float]]] = [{column: [] for column in CURVE_COLUMNS} for _ in keys]
-    results: list[dict[str, Any] | None] = [None] * len(keys)
+    curves: list[dict[str, list[float]]] = [{column: [] for column in CURVE_COLUMNS} for _ in range(runs.runs)]
+    results: list[dict[str, Any] | None] = [None] * runs.runs
 
     def report_progress(run: int) -> None:  # the episodes so far and the latest curve point
         if (report := progress[run]) is not None:
@@ -213,7 +237,7 @@ def train_disruptors(keys: Sequence[dict[str, Any]], victims: Sequence[Checkpoin
             "meta": runs.checkpoint_meta(run, wall_time),
         }
 
-    for run in range(len(keys)):  # episode 0: the victim against an untrained disruptor
+    for run in range(runs.runs):  # episode 0: the victim against an untrained disruptor
         record(run, runs.evaluate(run, settings.configs))
     while any(done is None for done in results):
         live = [run for run, done in enumerate(results) if done is None]

@@ -17,7 +17,7 @@ Reproducibility is by construction, not by luck of floating point:
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -34,6 +34,7 @@ from arena.errors import SettingsError
 from arena.profiles import get_profile, profile_setting
 from arena.scenarios import get
 from arena.settings import setting
+from tournaments.threats import Episode, Threat
 
 BLOCK = SET_SIZE
 
@@ -93,10 +94,12 @@ Watcher = Callable[[int, BatchedEnv, Tensor | None], None]
 
 
 def evaluate(scenario: str, normal: Team, adversary: Team, settings: EvaluationSettings,
-             configs: ConfigSet | None = None, watch: Watcher | None = None) -> EpisodeReturns:
+             configs: ConfigSet | None = None, watch: Watcher | None = None,
+             threats: Sequence[Threat] = ()) -> EpisodeReturns:
     """Play `normal` against `adversary` on the first `settings.count` configurations of the fixed set, or of
     `configs` (another set drawn the same way, e.g. the zoo's held-out alpha-selection set). `watch` sees every
-    step of every block (replays record a match from it)."""
+    step of every block (replays record a match from it). `threats` (`tournaments.threats`) perturb the physics,
+    the observations the teams see and the actions the env receives, in order."""
     spec = get(scenario)
     configs = load(spec.name) if configs is None else configs
     if settings.count > len(configs):
@@ -111,24 +114,35 @@ def evaluate(scenario: str, normal: Team, adversary: Team, settings: EvaluationS
     normal_rows = [spec.agents.index(agent) for agent in spec.normal_team]
     adversary_rows = [spec.agents.index(agent) for agent in spec.adversary_team]
     acting = [spec.agents.index(agent) for team in (normal, adversary) if team.outputs_actions for agent in team.agents]
+    shifts = [shift for threat in threats if (shift := threat.dynamics(spec)) is not None]
+    if len(shifts) > 1:
+        raise SettingsError(f"{spec.name}: one threat at a time may shift the physics")
     env = None
     normal_returns, adversary_returns = [], []
     for block in range(math.ceil(settings.count / BLOCK)):
         lo, hi = block * BLOCK, min((block + 1) * BLOCK, len(configs))
         if env is None or env.num_envs != hi - lo:
-            env = make(spec.name, hi - lo, profile=settings.profile, dtype=dtype, device=device)
+            env = make(spec.name, hi - lo, profile=settings.profile, dtype=dtype, device=device,
+                       dynamics=shifts[0] if shifts else None)
         noise = None if settings.deterministic else gumbel_noise(spec.name, settings.noise_seed, lo, hi, dtype,
                                                                  device)
+        episode = Episode(spec, lo, hi, settings.noise_seed, dtype, device, {"normal": normal, "adversary": adversary})
         obs = env.reset(configs[lo:hi])
         if watch is not None:
             watch(lo, env, None)
         returns = torch.zeros(spec.num_agents, hi - lo, dtype=dtype, device=device)
         with torch.no_grad():
             for t in range(MAX_CYCLES):
+                episode.step, episode.noise = t, None if noise is None else noise[t]
+                for threat in threats:
+                    obs = threat.observe(obs, episode)
+                episode.obs = obs
                 logits = torch.cat((normal.logits(obs), adversary.logits(obs)))[order]  # (N, B, A)
                 actions = softmax(logits if noise is None else logits + noise[t])
                 if acting:  # the noise stays aligned with the agents whatever the teams output
                     actions[acting] = logits[acting]
+                for threat in threats:
+                    actions = threat.act(actions, episode)
                 step = env.step(actions.transpose(0, 1))
                 rewards = torch.stack([step.rewards[agent] for agent in spec.agents])
                 returns += rewards
