@@ -27,6 +27,7 @@ if TYPE_CHECKING:
     from arena.configs.reference import Verification
     from tournaments.crossplay import CellsDone
     from tournaments.disruption import RunsDone, RunUpdate
+    from tournaments.stress import StressDone
     from tournaments.zoo_training import BuildEvent
 
 
@@ -133,6 +134,17 @@ class CrossplayBars(Bars):
     def __call__(self, progress: CellsDone) -> None:
         self.finished, self.total = progress.finished, progress.total
         note = f"{progress.last.scenario} ({progress.cached} from cache)" if progress.last else ""
+        self.bars.update(self.task, total=progress.total, completed=progress.finished, note=note)
+
+
+class StressBars(Bars):
+    def __init__(self) -> None:
+        super().__init__()
+        self.task = self.add("stress cells")
+
+    def __call__(self, progress: StressDone) -> None:
+        self.finished, self.total = progress.finished, progress.total
+        note = f"{progress.scenario} ({progress.cached} from cache)" if progress.scenario else ""
         self.bars.update(self.task, total=progress.total, completed=progress.finished, note=note)
 
 

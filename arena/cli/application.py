@@ -35,6 +35,7 @@ ReportOption = Annotated[bool, typer.Option(help="Write the tables, figures and 
 TRAIN_CONFIG, HYPERPARAMETERS = "agents.training:TrainConfig", "agents.learner:Hyperparameters"
 EVALUATION, DISRUPTION = "tournaments.evaluation:EvaluationSettings", "tournaments.disruption:DisruptSettings"
 EXECUTION = "tournaments.scheduling:Execution"
+STRESS = "tournaments.stress:StressSettings"
 REPORT = "results.report:ReportSettings"
 ZOO_PLAN = "tournaments.zoo_training:ZooPlan"
 ZooOption = Annotated[Path, typer.Option("--zoo", help="The zoo folder.", show_default="agents/zoo",

@@ -1,4 +1,5 @@
-"""`arena crossplay`, `arena disrupt` and `arena report`: the tournaments and the report of their runs."""
+"""`arena crossplay`, `arena disrupt`, `arena stress` and `arena report`: the tournaments and the report of their
+runs."""
 
 from __future__ import annotations
 
@@ -13,6 +14,7 @@ from arena.cli.application import (
     EXECUTION,
     HYPERPARAMETERS,
     REPORT,
+    STRESS,
     EnvsOption,
     PopulationOption,
     ReportOption,
@@ -94,6 +96,40 @@ def disrupt(
             interrupted(bars, "disruptor runs", execution["cache"])
     print_frame("Frozen normal teams against disruptive adversaries (mean return)", outcome.table)
     finish(f"{outcome.runs} disruptor runs ({outcome.cached} from the cache)", outcome.out, report)
+
+
+@app.command()
+@options_from(stress=STRESS, settings=Fields(EVALUATION, exclude=("dtype",), rename={"count": "configs"}),
+              execution=EXECUTION)
+def stress(
+    envs: EnvsOption = "all",
+    population: PopulationOption = None,
+    out: Annotated[Path | None, typer.Option(help="Results folder (default runs/stress-<time>).")] = None,
+    report: ReportOption = True,
+    *, stress: dict[str, Any], settings: dict[str, Any], execution: dict[str, Any],
+) -> None:
+    """Every normal team of the population against every adversary team, per scenario, under a threat to its
+    observations, actions, teammates or physics at a list of strengths (strength 0 is the cross-play).
+
+    Writes stress_episodes.parquet (one row per threat variant, strength, cell and configuration),
+    stress_means.csv, prepared_curves.csv (traitors' learning curves) and run.json.
+    """
+    from arena.display import StressBars, print_frame
+    from tournaments import stress as stress_run
+    from tournaments.evaluation import EvaluationSettings
+    from tournaments.scheduling import Execution
+
+    with one_line_errors(), StressBars() as bars:
+        try:
+            outcome = stress_run.run(scenario_names(envs), population or [], stress_run.StressSettings(**stress),
+                                     EvaluationSettings(**settings), stamped(out, "stress"), Execution(**execution),
+                                     bars)
+        except KeyboardInterrupt:
+            interrupted(bars, "cells", execution["cache"])
+    for line in outcome.skipped:
+        typer.echo(f"skipped: {line}")
+    print_frame(f"Stress: mean returns over {settings['count']} configurations", outcome.means)
+    finish(f"{outcome.cells} cells ({outcome.cached} from the cache)", outcome.out, report)
 
 
 @app.command()
