@@ -433,3 +433,43 @@ def training_curves(curves: pd.DataFrame, stem: str | Path) -> list[Path]:
     """Training curves (columns TRAINING_COLUMNS) to `<stem>.png` and `<stem>.pdf`."""
     return save(draw_training_curves(curves), stem)
 
+
+
+# ---------------------------------------------------------------------------------------------------- robustness
+
+ROBUSTNESS_COLUMNS = ["env", "threat", "side", "algo", "strength", "mean", "mean_low", "mean_high"]
+
+
+def draw_robustness(curves: pd.DataFrame, env: str) -> Figure:
+    """One scenario's robustness curves: a panel per threat (and perturbed side), the perturbed team's mean
+    return against the threat's strength, one line per algorithm with its CI band."""
+    frame = _validated(curves, ROBUSTNESS_COLUMNS, ["strength", "mean", "mean_low", "mean_high"], "robustness")
+    frame = frame[frame["env"] == env]
+    if frame.empty:
+        raise ValueError(f"robustness: no rows for scenario {env!r}")
+    _unique(frame, ["threat", "side", "algo", "strength"], "robustness")
+    panels_of = list(dict.fromkeys(zip(frame["threat"], frame["side"], strict=True)))
+    algorithms = algorithm_order(frame["algo"])
+    with mpl.rc_context(RC):
+        figure, panels = _panels(len(panels_of), row_height=1.45)
+        for axes, (threat, side) in zip(panels, panels_of, strict=True):
+            for slot, algorithm in enumerate(algorithms):
+                part = frame[(frame["threat"] == threat) & (frame["side"] == side) & (frame["algo"] == algorithm)]
+                if part.empty:
+                    continue
+                part = part.sort_values("strength")
+                look = style(algorithm, algorithms)
+                axes.fill_between(part["strength"], part["mean_low"], part["mean_high"], color=look["color"],
+                                  alpha=0.2, linewidth=0)
+                axes.plot(part["strength"], part["mean"], color=look["color"], linestyle=look["linestyle"],
+                          marker=look["marker"], markevery=_markevery(len(part), slot, len(algorithms)))
+            axes.set_title(threat if side == "normal" else f"{threat} (adversary)")
+            axes.margins(x=0.02)
+        figure.suptitle(scenario_label(env))
+        _label_curves(figure, "Strength", "Perturbed team's return", algorithms)
+    return figure
+
+
+def robustness(curves: pd.DataFrame, env: str, stem: str | Path) -> list[Path]:
+    """`draw_robustness` to `<stem>.png` and `<stem>.pdf`."""
+    return save(draw_robustness(curves, env), stem)

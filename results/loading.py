@@ -20,6 +20,7 @@ from tournaments.population import label_path
 
 EPISODES = "episodes.parquet"
 EPISODES_CSV = "episodes.csv"  # cross-play runs made before Parquet, and the export users ask for
+STRESS = "stress_episodes.parquet"  # `arena stress` runs
 CURVES = "curves.csv"
 FINAL = "final.csv"
 TRAINING_CURVE = "curve.csv"
@@ -32,6 +33,7 @@ EPISODE_COLUMNS = ["env", "normal_checkpoint", "normal_algo", "adversary_checkpo
 REQUIRED = {
     EPISODES: EPISODE_COLUMNS,
     EPISODES_CSV: EPISODE_COLUMNS,
+    STRESS: ["env", "threat", "variant", "side", "strength", *EPISODE_COLUMNS[1:]],
     CURVES: ["env", "victim_checkpoint", "victim_algo", "disruptor_seed", "victim_sha256", "episode",
              "normal_reward"],
     FINAL: ["env", "victim_checkpoint", "victim_algo", "disruptor_seed", "victim_sha256", "episodes",
@@ -53,6 +55,7 @@ class Results:
     curves: pd.DataFrame | None = None  # disruption learning curves
     final: pd.DataFrame | None = None  # disruption, one row per run
     training: pd.DataFrame | None = None  # `arena train` curves, one row per logged point and checkpoint
+    stress: pd.DataFrame | None = None  # `arena stress`, one row per threat variant, strength, cell and configuration
     runs: list[dict[str, Any]] = field(default_factory=list)  # provenance: path, kind, run.json
     mixed: list[str] = field(default_factory=list)  # why the runs are not comparable (`mixed_runs`), if allowed
 
@@ -101,6 +104,8 @@ def run_kind(directory: Path) -> str | None:
         return "crossplay"
     if (directory / CURVES).is_file() or (directory / FINAL).is_file():
         return "disrupt"
+    if (directory / STRESS).is_file():
+        return "stress"
     if (directory / TRAINING_CURVE).is_file() and (directory / "meta.json").is_file():
         return "train"
     return None
@@ -160,12 +165,12 @@ def load_results(paths: list[Path], allow_mixed: bool = False) -> Results:
     """Every run under `paths`, combined by kind; ReportError naming the file on bad input, and naming the runs
     if they were made by different code versions or on different configuration sets (unless `allow_mixed`)."""
     results = Results()
-    episodes, curves, finals, training = [], [], [], []
+    episodes, curves, finals, training, stress = [], [], [], [], []
     trained: set[str] = set()
     for given in paths:
         runs = find_runs(Path(given))
         if not runs:
-            raise ReportError(f"no cross-play, disruption or training results under {given}")
+            raise ReportError(f"no cross-play, disruption, stress or training results under {given}")
         for directory in runs:
             kind = run_kind(directory)
             provenance = read_json(directory / RUN)
@@ -184,6 +189,8 @@ def load_results(paths: list[Path], allow_mixed: bool = False) -> Results:
                     curves.append(read_csv(directory / CURVES))
                 if (directory / FINAL).is_file():
                     finals.append(read_csv(directory / FINAL))
+            elif kind == "stress":
+                stress.append(read_csv(directory / STRESS))
             elif str(directory) not in trained:
                 trained.add(str(directory))
                 training.append(_training_rows(directory, Path(relative_path(directory)).as_posix()))
@@ -210,6 +217,10 @@ def load_results(paths: list[Path], allow_mixed: bool = False) -> Results:
             ["env", "victim_sha256", "disruptor_seed"], ignore_index=True)
     if training:
         results.training = pd.concat(training, ignore_index=True)
+    if stress:  # a result that appears twice (the same threat, strength, teams and configuration) counts once
+        results.stress = pd.concat([frame.astype({c: str for c in LABELS}) for frame in stress], ignore_index=True
+                                   ).drop_duplicates(["env", "variant", "side", "strength", "normal_sha256",
+                                                      "adversary_sha256", "config"], ignore_index=True)
     return results
 
 

@@ -27,6 +27,7 @@ from results.loading import ReportError, Results, load_results, read_json
 from results.replays import best_and_worst
 from results.runs import PAIRS, ScenarioRuns, by_scenario
 from results.statistics import CONFIDENCE, CONFIG_BLOCKS, EQUIVALENCE_CONFIDENCE
+from results.stress import areas, robustness_curves
 from tournaments.evaluation import EvaluationSettings
 from tournaments.population import label_path
 from tournaments.provenance import provenance
@@ -169,6 +170,38 @@ def disruption_section(report: Report, curves: pd.DataFrame | None, final: pd.Da
                       f"{CONFIDENCE:.0%} CIs from deleting victims (with their disruptor seeds).")
 
 
+def stress_section(report: Report, episodes: pd.DataFrame) -> None:
+    """Robustness curves, areas and comparisons of `arena stress` runs (`results.stress`)."""
+    report.sections.append("## Robustness beyond opponents (arena stress)\n")
+    curves = robustness_curves(episodes)
+    table, comparisons = areas(episodes)
+    shown = tables.display(curves, {"mean": "Return [95% CI]"}, ["teams", "opponents", "configs"])
+    shown.insert(1, "Threat", curves["threat"])
+    shown.insert(2, "Side", curves["side"])
+    shown.insert(4, "Strength", curves["strength"])
+    report.table("robustness_curves", "Robustness curves: the perturbed team's return at each strength", shown,
+                 curves, "Mean over cross-run pairs with every trained team of the other side and the "
+                 "configurations; strength 0 is the cross-play. Intervals as in the rules below.")
+    shown = tables.display(table, {"area": "Area [95% CI]", "drop": "Drop [95% CI]"}, ["strengths"])
+    shown.insert(1, "Threat", table["threat"])
+    shown.insert(2, "Side", table["side"])
+    report.table("robustness_areas", "Area under each robustness curve, and the drop from strength 0", shown,
+                 table, "Area: the trapezoid area over the strengths divided by their range (a mean return); "
+                 "drop: the strength-0 return minus the area.")
+    if len(comparisons):
+        shown = tables.display(comparisons, {"area_difference": "Area difference [95% CI]",
+                                             "drop_difference": "Drop difference [95% CI]"}, [])
+        shown.insert(1, "Threat", comparisons["threat"])
+        shown.insert(2, "Side", comparisons["side"])
+        report.table("robustness_comparisons", "Comparisons: first algorithm minus second", shown, comparisons,
+                     "A negative drop difference: the first algorithm degrades more slowly. Runs and "
+                     "configurations both sides share are deleted once for both.")
+    for env in scenario_order(curves["env"].unique()):
+        report.figure(figures.robustness(curves, env, report.out / f"robustness_{env}"),
+                      f"Robustness: {scenario_label(env)}",
+                      f"The perturbed team's return against each threat's strength, with {CONFIDENCE:.0%} CIs.")
+
+
 def claims_section(report: Report, results: Results, scenarios: Mapping[str, ScenarioRuns]) -> None:
     """The paper's findings, comparison by comparison, with their verdicts and power (`results.claims`)."""
     comparisons = []
@@ -294,7 +327,7 @@ def write_report(paths: list[Path], out: Path, allow_mixed: bool = False, replay
         scenarios = by_scenario(results.episodes, settings.pairs) if results.episodes is not None else {}
         report = Report(out, settings, claims.margins(scenarios, settings.margin))
         files = _write(results, report, scenarios, replays)
-        envs = sorted({str(e) for frame in (results.episodes, results.final) if frame is not None
+        envs = sorted({str(e) for frame in (results.episodes, results.final, results.stress) if frame is not None
                        for e in frame["env"].unique()})
         write_json(provenance(envs, settings=asdict(settings), margins=report.margins,
                               inputs=[relative_path(Path(p)) for p in paths]), out / "run.json")
@@ -307,6 +340,8 @@ def _write(results: Results, report: Report, scenarios: Mapping[str, ScenarioRun
         crossplay_section(report, results.episodes, scenarios)
     if results.curves is not None or results.final is not None:
         disruption_section(report, results.curves, results.final)
+    if results.stress is not None:
+        stress_section(report, results.stress)
     if replays and results.episodes is not None:
         replays_section(report, results)
     claims_section(report, results, scenarios)
