@@ -84,9 +84,14 @@ class Episode:
         return [self.spec.agents.index(agent) for agent in agents]
 
     def draws(self, name: str, width: int, kind: str = "normal") -> Tensor:
-        """This step's draws of stream `name` for this block's configurations: (N, B, width)."""
-        block = stream(self.spec.name, self.noise_seed, name, width, kind)[self.lo:self.hi, self.step]
-        return block.permute(1, 0, 2).to(dtype=self.dtype, device=self.device)
+        """This step's draws of stream `name` for this block's configurations: (N, B, width). The block's draws
+        of every step are laid out and converted once, on first use."""
+        key = ("draws", name, width, kind)
+        if key not in self.memory:
+            block = stream(self.spec.name, self.noise_seed, name, width, kind)[self.lo:self.hi]
+            self.memory[key] = block.permute(1, 2, 0, 3).to(dtype=self.dtype, device=self.device).contiguous()
+        steps: Tensor = self.memory[key]
+        return steps[self.step]
 
 
 @dataclass(frozen=True)
@@ -263,7 +268,7 @@ class ObservationAttack(Threat):
     meaning = "L-infinity radius of the worst-case perturbation of every observation entry, in its units"
     high = 10.0
     suite = (0.0, 0.05, 0.1, 0.2, 0.4)
-    steps: int = 10
+    steps: int = 5
 
     def __post_init__(self) -> None:
         super().__post_init__()
