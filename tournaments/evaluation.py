@@ -17,36 +17,26 @@ Reproducibility is by construction, not by luck of floating point:
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import Protocol
 
 import numpy as np
 import torch
 from torch import Tensor
 
 from agents.sampling import softmax
+from agents.teams import Team
 from arena.configs import SET_SIZE, ConfigSet, load
 from arena.devices import check_device, device_setting
 from arena.envs import MAX_CYCLES, BatchedEnv, make
+from arena.errors import SettingsError
 from arena.profiles import get_profile, profile_setting
 from arena.scenarios import get
 from arena.settings import setting
+from tournaments.threats import Episode, Threat
 
 BLOCK = SET_SIZE
-
-
-class Team(Protocol):
-    """What the evaluator needs of a team: its agents (a subset of the scenario's) and their logits, or their
-    actions where `outputs_actions` (imported networks that act directly; they are taken as they are)."""
-
-    agents: list[str]
-    outputs_actions: bool
-
-    def logits(self, obs: dict[str, Tensor]) -> Tensor:
-        """(K, B, act_dim) for the team's K agents, in `agents` order."""
-        ...
 
 
 @dataclass(frozen=True)
@@ -62,9 +52,9 @@ class EvaluationSettings:
 
     def __post_init__(self) -> None:
         if not isinstance(self.count, int) or not 1 <= self.count <= SET_SIZE:
-            raise ValueError(f"the number of configurations must be between 1 and {SET_SIZE}, got {self.count!r}")
+            raise SettingsError(f"the number of configurations must be between 1 and {SET_SIZE}, got {self.count!r}")
         if self.dtype not in ("float32", "float64"):
-            raise ValueError(f"dtype must be float32 or float64, got {self.dtype!r}")
+            raise SettingsError(f"dtype must be float32 or float64, got {self.dtype!r}")
         get_profile(self.profile)
         check_device(self.device)
 
@@ -104,14 +94,16 @@ Watcher = Callable[[int, BatchedEnv, Tensor | None], None]
 
 
 def evaluate(scenario: str, normal: Team, adversary: Team, settings: EvaluationSettings,
-             configs: ConfigSet | None = None, watch: Watcher | None = None) -> EpisodeReturns:
+             configs: ConfigSet | None = None, watch: Watcher | None = None,
+             threats: Sequence[Threat] = ()) -> EpisodeReturns:
     """Play `normal` against `adversary` on the first `settings.count` configurations of the fixed set, or of
     `configs` (another set drawn the same way, e.g. the zoo's held-out alpha-selection set). `watch` sees every
-    step of every block (replays record a match from it)."""
+    step of every block (replays record a match from it). `threats` (`tournaments.threats`) perturb the physics,
+    the observations the teams see and the actions the env receives, in order."""
     spec = get(scenario)
     configs = load(spec.name) if configs is None else configs
     if settings.count > len(configs):
-        raise ValueError(f"{spec.name}: {settings.count} configurations asked for, the set has {len(configs)}")
+        raise SettingsError(f"{spec.name}: {settings.count} configurations asked for, the set has {len(configs)}")
     dtype = getattr(torch, settings.dtype)
     device = torch.device(settings.device)
     if sorted(normal.agents) != sorted(spec.normal_team) or sorted(adversary.agents) != sorted(spec.adversary_team):
@@ -122,24 +114,35 @@ def evaluate(scenario: str, normal: Team, adversary: Team, settings: EvaluationS
     normal_rows = [spec.agents.index(agent) for agent in spec.normal_team]
     adversary_rows = [spec.agents.index(agent) for agent in spec.adversary_team]
     acting = [spec.agents.index(agent) for team in (normal, adversary) if team.outputs_actions for agent in team.agents]
+    shifts = [shift for threat in threats if (shift := threat.dynamics(spec)) is not None]
+    if len(shifts) > 1:
+        raise SettingsError(f"{spec.name}: one threat at a time may shift the physics")
     env = None
     normal_returns, adversary_returns = [], []
     for block in range(math.ceil(settings.count / BLOCK)):
         lo, hi = block * BLOCK, min((block + 1) * BLOCK, len(configs))
         if env is None or env.num_envs != hi - lo:
-            env = make(spec.name, hi - lo, profile=settings.profile, dtype=dtype, device=device)
+            env = make(spec.name, hi - lo, profile=settings.profile, dtype=dtype, device=device,
+                       dynamics=shifts[0] if shifts else None)
         noise = None if settings.deterministic else gumbel_noise(spec.name, settings.noise_seed, lo, hi, dtype,
                                                                  device)
+        episode = Episode(spec, lo, hi, settings.noise_seed, dtype, device, {"normal": normal, "adversary": adversary})
         obs = env.reset(configs[lo:hi])
         if watch is not None:
             watch(lo, env, None)
         returns = torch.zeros(spec.num_agents, hi - lo, dtype=dtype, device=device)
         with torch.no_grad():
             for t in range(MAX_CYCLES):
+                episode.step, episode.noise = t, None if noise is None else noise[t]
+                for threat in threats:
+                    obs = threat.observe(obs, episode)
+                episode.obs = obs
                 logits = torch.cat((normal.logits(obs), adversary.logits(obs)))[order]  # (N, B, A)
                 actions = softmax(logits if noise is None else logits + noise[t])
                 if acting:  # the noise stays aligned with the agents whatever the teams output
                     actions[acting] = logits[acting]
+                for threat in threats:
+                    actions = threat.act(actions, episode)
                 step = env.step(actions.transpose(0, 1))
                 rewards = torch.stack([step.rewards[agent] for agent in spec.agents])
                 returns += rewards

@@ -1,5 +1,5 @@
-"""`arena crossplay`, `arena disrupt`, `arena report`, `arena rate` and `arena export`: the tournaments, the
-report of their runs, the population's ratings and the exports for other tools."""
+"""`arena crossplay`, `arena disrupt`, `arena stress`, `arena report`, `arena rate` and `arena export`: the
+tournaments, the report of their runs, the population's ratings and the exports for other tools."""
 
 from __future__ import annotations
 
@@ -15,6 +15,7 @@ from arena.cli.application import (
     HYPERPARAMETERS,
     RATING,
     REPORT,
+    STRESS,
     EnvsOption,
     PopulationOption,
     ReportOption,
@@ -97,6 +98,40 @@ def disrupt(
             interrupted(bars, "disruptor runs", execution["cache"])
     print_frame("Frozen normal teams against disruptive adversaries (mean return)", outcome.table)
     finish(f"{outcome.runs} disruptor runs ({outcome.cached} from the cache)", outcome.out, report)
+
+
+@app.command()
+@options_from(stress=STRESS, settings=Fields(EVALUATION, exclude=("dtype",), rename={"count": "configs"}),
+              execution=EXECUTION)
+def stress(
+    envs: EnvsOption = "all",
+    population: PopulationOption = None,
+    out: Annotated[Path | None, typer.Option(help="Results folder (default runs/stress-<time>).")] = None,
+    report: ReportOption = True,
+    *, stress: dict[str, Any], settings: dict[str, Any], execution: dict[str, Any],
+) -> None:
+    """Every normal team of the population against every adversary team, per scenario, under a threat to its
+    observations, actions, teammates or physics at a list of strengths (strength 0 is the cross-play).
+
+    Writes stress_episodes.parquet (one row per threat variant, strength, cell and configuration),
+    stress_means.csv, prepared_curves.csv (traitors' learning curves) and run.json.
+    """
+    from arena.display import StressBars, print_frame
+    from tournaments import stress as stress_run
+    from tournaments.evaluation import EvaluationSettings
+    from tournaments.scheduling import Execution
+
+    with one_line_errors(), StressBars() as bars:
+        try:
+            outcome = stress_run.run(scenario_names(envs), population or [], stress_run.StressSettings(**stress),
+                                     EvaluationSettings(**settings), stamped(out, "stress"), Execution(**execution),
+                                     bars)
+        except KeyboardInterrupt:
+            interrupted(bars, "cells", execution["cache"])
+    for line in outcome.skipped:
+        typer.echo(f"skipped: {line}")
+    print_frame(f"Stress: mean returns over {settings['count']} configurations", outcome.means)
+    finish(f"{outcome.cells} cells ({outcome.cached} from the cache)", outcome.out, report)
 
 
 @app.command()

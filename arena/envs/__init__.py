@@ -21,7 +21,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from arena.physics import Physics
+from arena.physics import Dynamics, Physics
 from arena.profiles import Profile, get_profile
 from arena.scenarios import RULES, ScenarioSpec, WorldState, canonical_name, parameters, spec_with
 
@@ -52,7 +52,8 @@ class BatchedEnv:
     def __init__(self, scenario: str, num_envs: int, profile: str | Profile = "mpe2",
                  dtype: torch.dtype = torch.float32, device: str | torch.device = "cpu",
                  seed: int | Sequence[int] | None = None, max_cycles: int = MAX_CYCLES, compile: bool = False,
-                 continuous_actions: bool = True, parameters: Mapping[str, float] | None = None) -> None:
+                 continuous_actions: bool = True, parameters: Mapping[str, float] | None = None,
+                 dynamics: Dynamics | None = None) -> None:
         if not isinstance(num_envs, int) or num_envs < 1:
             raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
         seeds = [seed] if seed is None or isinstance(seed, int) else list(seed)
@@ -75,7 +76,8 @@ class BatchedEnv:
         # discrete action k of every agent is row k: the Box action mpe2's _set_action makes of it
         moves = MOVES_2018 if self.spec.bodies.movable and self.profile.action_sign < 0 else range(self.spec.act_dim)
         self.discrete_actions = torch.eye(self.spec.act_dim, dtype=dtype, device=self.device)[list(moves)]
-        self.physics = Physics(self.spec.bodies, self.profile, dtype, self.device, blocks=len(seeds))
+        self.physics = Physics(self.spec.bodies, self.profile, dtype, self.device, blocks=len(seeds),
+                               dynamics=dynamics)
         # unseeded envs take their seed from torch's global generator, so torch.manual_seed makes them repeatable.
         # Several seeds split the worlds into equal blocks, block r drawn from stream r: K runs' worlds as one env,
         # each run's draws what they would be in an env of its own
@@ -293,12 +295,14 @@ def _scenario_parameters(function: str, scenario: str, keywords: tuple[str, ...]
 
 def make(scenario: str, num_envs: int = 1, profile: str | Profile = "mpe2", dtype: torch.dtype = torch.float32,
          device: str | torch.device = "cpu", seed: int | Sequence[int] | None = None, compile: bool = False,
-         max_cycles: int = MAX_CYCLES, continuous_actions: bool = True, **options: float) -> BatchedEnv:
-    """A batched env of a scenario (canonical name or mpe2 id); see `BatchedEnv`. Keywords beyond these are the
-    scenario's mpe2 parameters, e.g. ``make("predator-prey", num_good=2)``."""
+         max_cycles: int = MAX_CYCLES, continuous_actions: bool = True, dynamics: Dynamics | None = None,
+         **options: float) -> BatchedEnv:
+    """A batched env of a scenario (canonical name or mpe2 id); see `BatchedEnv`. `dynamics` shifts its physics
+    (`arena.physics.Dynamics`). Keywords beyond these are the scenario's mpe2 parameters, e.g.
+    ``make("predator-prey", num_good=2)``."""
     return BatchedEnv(scenario, num_envs, profile=profile, dtype=dtype, device=device, seed=seed,
                       max_cycles=max_cycles, compile=compile, continuous_actions=continuous_actions,
-                      parameters=_scenario_parameters("make", scenario, MAKE_KEYWORDS, options))
+                      parameters=_scenario_parameters("make", scenario, MAKE_KEYWORDS, options), dynamics=dynamics)
 
 
 def to_pettingzoo(scenario: str, profile: str | Profile = "mpe2", seed: int | None = None,

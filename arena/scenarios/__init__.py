@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Mapping
 
+from arena.errors import SettingsError
 from arena.scenarios import cooperative_navigation, covert_communication, keep_away, physical_deception, predator_prey
 from arena.scenarios.base import Rules, ScenarioSpec, WorldState
 
@@ -37,7 +38,7 @@ def canonical_name(name: str) -> str:
     if name in ALIASES:
         return ALIASES[name]
     valid = ", ".join(f"{n} ({SCENARIOS[n].mpe2_id})" for n in ENGINE_NAMES)
-    raise ValueError(f"unknown scenario {name!r}; valid scenarios: {valid}")
+    raise SettingsError(f"unknown scenario {name!r}; valid scenarios: {valid}")
 
 
 def get(name: str) -> ScenarioSpec:
@@ -79,7 +80,7 @@ def parse_list(names: str) -> list[str]:
         return list(NAMES)
     picked = [canonical_name(part.strip()) for part in names.split(",") if part.strip()]
     if not picked:
-        raise ValueError("no scenario given; use 'all' or a comma-separated list")
+        raise SettingsError("no scenario given; use 'all' or a comma-separated list")
     return list(dict.fromkeys(picked))
 
 

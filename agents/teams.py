@@ -1,0 +1,136 @@
+"""The team interface: what a team is to the evaluator and the training loop, the sides a team is drawn from,
+and the factory that builds one from any checkpoint.
+
+A team is a set of a scenario's agents with one network per agent: `logits(obs)` gives the stacked outputs,
+`act(obs)` the actions. Our checkpoints, imported plain MLPs and the untrained baselines (`agents.baselines`,
+checkpoints of zero weights) play as stacked weights (`TeamPolicy`, here); imported ONNX graphs of any other
+shape play through onnxruntime (`agents.onnx_team.OnnxTeam`, loaded only for such checkpoints). Both take their
+side's agents from `Checkpoint.side_agents` and their actions from `agents.sampling.actions_of`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Protocol
+
+import torch
+from torch import Tensor
+
+from agents.checkpoint import SIDES, Checkpoint, CheckpointError, load_checkpoint
+from agents.ensemble import EnsembleMLP
+from agents.sampling import actions_of
+from arena.errors import SettingsError
+
+if TYPE_CHECKING:
+    from agents.onnx_team import OnnxTeam
+
+
+class Team(Protocol):
+    """What the evaluator needs of a team: its agents (a subset of the scenario's) and their logits, or their
+    actions where `outputs_actions` (imported networks that act directly; they are taken as they are)."""
+
+    agents: list[str]
+    outputs_actions: bool
+
+    def logits(self, obs: dict[str, Tensor]) -> Tensor:
+        """(K, B, act_dim) for the team's K agents, in `agents` order."""
+        ...
+
+
+class ActingTeam(Team, Protocol):
+    """A team that also samples its own actions: what a training run's frozen members are."""
+
+    def act(self, obs: dict[str, Tensor], generator: torch.Generator | None = None,
+            deterministic: bool = False) -> dict[str, Tensor]:
+        ...
+
+
+class TeamPolicy:
+    """The actors of one side of a checkpoint (or all its agents) as one stacked ensemble.
+
+    `act(obs)` maps a dict agent -> (B, obs_dim) to a dict agent -> (B, act_dim) of Gumbel-softmax samples, the
+    original evaluation's actions, drawn from `generator`; `deterministic=True` gives softmax(logits) instead.
+    The networks of an imported team that act directly (`outputs_actions`) give the actions themselves.
+    """
+
+    def __init__(self, checkpoint: Checkpoint, side: str = "all", dtype: torch.dtype = torch.float32,
+                 device: str | torch.device = "cpu", only: Sequence[str] | None = None) -> None:
+        """`only`: these agents of the side (a traitor's teammates), in the side's order."""
+        self.agents = [a for a in checkpoint.side_agents(side) if only is None or a in only]
+        if not self.agents:
+            raise SettingsError(f"{checkpoint.path}: no agent of its {side} side among {list(only or ())}")
+        if checkpoint.models:
+            raise CheckpointError(f"{checkpoint.path}: its actors are ONNX models for onnxruntime, not weights; "
+                                  "take its team with agents.teams.team_policy")
+        self.checkpoint = checkpoint
+        self.side = side
+        self.outputs_actions = checkpoint.outputs_actions(self.agents)
+        self.obs_dims = {a.name: a.obs_dim for a in checkpoint.agents}
+        self.max_obs = max(self.obs_dims[agent] for agent in self.agents)
+        self.network = EnsembleMLP(len(self.agents), self.max_obs, checkpoint.hidden, checkpoint.spec.act_dim,
+                                   dtype=dtype, device=device).requires_grad_(False)
+        for k, agent in enumerate(self.agents):
+            for layer, (weight, bias) in enumerate(checkpoint.layers(agent)):
+                self.network.weights[layer][k].zero_()[: weight.shape[0]] = weight.to(dtype)
+                self.network.biases[layer][k, 0] = bias.to(dtype)
+
+    @property
+    def algorithm(self) -> str:
+        return self.checkpoint.algorithm(self.side) if self.side != "all" else "mixed"
+
+    def logits(self, obs: dict[str, Tensor]) -> Tensor:
+        """(K, B, act_dim) for the team's K agents; differentiable in the observations (the weights are not)."""
+        padded = torch.stack([torch.nn.functional.pad(obs[agent], (0, self.max_obs - obs[agent].shape[-1]))
+                              for agent in self.agents])
+        return self.network(padded)
+
+    @torch.no_grad()
+    def act(self, obs: dict[str, Tensor], generator: torch.Generator | None = None,
+            deterministic: bool = False) -> dict[str, Tensor]:
+        return dict(zip(self.agents, actions_of(self.logits(obs), self.outputs_actions, generator, deterministic),
+                        strict=True))
+
+
+class Lineup:
+    """Agents of several teams playing as one (a traitor among its frozen teammates, a training run's frozen
+    teammates beside its frozen opponents): their outputs stacked and their actions merged, in the order given.
+    The parts' networks must all give logits or all give actions."""
+
+    def __init__(self, *parts: Team) -> None:
+        kinds = {part.outputs_actions for part in parts}
+        if len(kinds) != 1:
+            raise SettingsError("a lineup needs teams whose networks all give logits or all give actions")
+        self.parts = parts
+        self.agents = [agent for part in parts for agent in part.agents]
+        self.outputs_actions = kinds.pop()
+
+    def logits(self, obs: dict[str, Tensor]) -> Tensor:
+        return torch.cat([part.logits(obs) for part in self.parts])
+
+    @torch.no_grad()
+    def act(self, obs: dict[str, Tensor], generator: torch.Generator | None = None,
+            deterministic: bool = False) -> dict[str, Tensor]:
+        """Each part's actions in turn, drawn from one generator."""
+        return dict(zip(self.agents, actions_of(self.logits(obs), self.outputs_actions, generator, deterministic),
+                        strict=True))
+
+
+def team_policy(checkpoint: Checkpoint, side: str = "all", dtype: torch.dtype = torch.float32,
+                device: str | torch.device = "cpu") -> TeamPolicy | OnnxTeam:
+    """The team of any checkpoint: stacked weights (ours, imported plain MLPs, the baselines) as a TeamPolicy,
+    imported ONNX models of other graphs as an `agents.onnx_team.OnnxTeam` run by onnxruntime."""
+    if checkpoint.models:
+        from agents.onnx_team import OnnxTeam  # onnxruntime loads only for such teams
+
+        return OnnxTeam(checkpoint, side, dtype, device)
+    return TeamPolicy(checkpoint, side, dtype, device)
+
+
+def load_policy(path: str | Path, side: str = "all", dtype: torch.dtype = torch.float32,
+                device: str | torch.device = "cpu") -> TeamPolicy | OnnxTeam:
+    """A checkpoint's normal team, adversary team or all agents (validated on load), as `team_policy` makes it."""
+    return team_policy(load_checkpoint(path), side, dtype, device)
+
+
+__all__ = ["SIDES", "ActingTeam", "Lineup", "Team", "TeamPolicy", "load_policy", "team_policy"]
