@@ -73,8 +73,8 @@ class TrainConfig:
     def __post_init__(self) -> None:
         spec = get(self.scenario)
         if not spec.adversary_team:  # the arena's runs pit a normal team against an adversary
-            raise ValueError(f"{spec.name} is cooperative (no adversary team); training takes the paper's scenarios: "
-                             f"{', '.join(NAMES)}")
+            raise SettingsError(f"{spec.name} is cooperative (no adversary team); training takes the paper's "
+                                f"scenarios: {', '.join(NAMES)}")
         object.__setattr__(self, "scenario", spec.name)
         get_profile(self.profile)
         check_device(self.device)

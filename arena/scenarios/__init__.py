@@ -59,12 +59,12 @@ def spec_with(name: str, values: Mapping[str, float]) -> ScenarioSpec:
     for key, value in values.items():
         if key not in parameters(name):
             accepted = ", ".join(parameters(name)) or "none"
-            raise ValueError(f"{rules.spec.name} has no parameter {key!r}; its parameters: {accepted}")
+            raise SettingsError(f"{rules.spec.name} has no parameter {key!r}; its parameters: {accepted}")
         if key == "local_ratio":
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 <= value <= 1:
-                raise ValueError(f"{rules.spec.name}: local_ratio must be a number in [0, 1], got {value!r}")
+                raise SettingsError(f"{rules.spec.name}: local_ratio must be a number in [0, 1], got {value!r}")
         elif not isinstance(value, int) or isinstance(value, bool) or value < 1:
-            raise ValueError(f"{rules.spec.name}: {key} must be a positive integer, got {value!r}")
+            raise SettingsError(f"{rules.spec.name}: {key} must be a positive integer, got {value!r}")
         else:
             sizes[key] = value
     full = {**rules.sizes, **sizes}
