@@ -86,7 +86,7 @@ class Episode:
     def draws(self, name: str, width: int, kind: str = "normal") -> Tensor:
         """This step's draws of stream `name` for this block's configurations: (N, B, width). The block's draws
         of every step are laid out and converted once, on first use."""
-        key = ("draws", name, width, kind)
+        key = f"draws:{name}:{width}:{kind}"
         if key not in self.memory:
             block = stream(self.spec.name, self.noise_seed, name, width, kind)[self.lo:self.hi]
             self.memory[key] = block.permute(1, 2, 0, 3).to(dtype=self.dtype, device=self.device).contiguous()
