@@ -106,7 +106,7 @@ def test_bad_runs_name_the_problem(damage, tmp_path) -> None:
     else:
         (tmp_path / "empty").mkdir()
         paths = [tmp_path / "empty"]
-        match = "no cross-play, disruption or training results"
+        match = "no cross-play, disruption, stress or training results"
     with pytest.raises(ReportError, match=match):
         write_report(paths, tmp_path / "report")
 
