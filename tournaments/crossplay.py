@@ -82,18 +82,18 @@ def cell_jobs(cells: Iterable[Cell], settings: EvaluationSettings, cache: str | 
                                     "adversary": cell.adversary.checkpoint}) for cell in cells]
 
 
-def episodes_table(cells: Iterable[Cell], results: Mapping[CellId, dict[str, np.ndarray]]) -> pd.DataFrame:
-    frames = []
-    for cell in cells:
-        result = results[cell.id]
-        frames.append(pd.DataFrame({
-            "env": cell.scenario,
+def episode_columns(cell: Cell, result: Mapping[str, np.ndarray]) -> dict[str, Any]:
+    """One cell's episodes as columns of the tidy episodes table (EPISODE_COLUMNS)."""
+    return {"env": cell.scenario,
             "normal_checkpoint": cell.normal.label, "normal_algo": cell.normal.algorithm("normal"),
             "adversary_checkpoint": cell.adversary.label, "adversary_algo": cell.adversary.algorithm("adversary"),
             "config": result["config"], "normal_reward": result["normal_reward"],
             "adversary_reward": result["adversary_reward"],
-            "normal_sha256": cell.normal.sha256, "adversary_sha256": cell.adversary.sha256,
-        }))
+            "normal_sha256": cell.normal.sha256, "adversary_sha256": cell.adversary.sha256}
+
+
+def episodes_table(cells: Iterable[Cell], results: Mapping[CellId, dict[str, np.ndarray]]) -> pd.DataFrame:
+    frames = [pd.DataFrame(episode_columns(cell, results[cell.id])) for cell in cells]
     return pd.concat(frames, ignore_index=True)[EPISODE_COLUMNS]
 
 

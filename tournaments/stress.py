@@ -172,14 +172,8 @@ def episodes_table(cells: Iterable[StressCell], results: dict[Any, dict[str, np.
     for cell in cells:
         result = results[cell.crossplay.id if cell.threat.strength == 0 else cell.id]
         frames.append(pd.DataFrame({
-            "env": cell.scenario, "threat": cell.threat.name, "variant": cell.threat.label, "side": cell.threat.side,
-            "strength": float(cell.threat.strength),
-            "normal_checkpoint": cell.normal.label, "normal_algo": cell.normal.algorithm("normal"),
-            "adversary_checkpoint": cell.adversary.label, "adversary_algo": cell.adversary.algorithm("adversary"),
-            "config": result["config"], "normal_reward": result["normal_reward"],
-            "adversary_reward": result["adversary_reward"],
-            "normal_sha256": cell.normal.sha256, "adversary_sha256": cell.adversary.sha256,
-        }))
+            "threat": cell.threat.name, "variant": cell.threat.label, "side": cell.threat.side,
+            "strength": float(cell.threat.strength), **crossplay.episode_columns(cell.crossplay, result)}))
     return pd.concat(frames, ignore_index=True)[EPISODE_COLUMNS]
 
 
