@@ -183,7 +183,8 @@ def ratings_section(report: Report, results: Results, scenarios: Mapping[str, Sc
         part = table[table["level"] == level].drop(columns="level").reset_index(drop=True)
         shown = tables.display(part, {"value": "Rating [95% CI]"}, counts).assign(
             Rating=part["rating"], Role=part["role"], Note=part["note"],
-            Team=part["entity"].fillna("").map(algorithm_label) if level == "algorithm" else part["entity"])
+            Team=part["entity"].astype(object).fillna("").map(algorithm_label) if level == "algorithm"
+            else part["entity"])
         shown = shown[["Scenario", "Rating", "Role", "Team", "Rating [95% CI]", *counts[:1],
                        *[c.replace("_", " ") for c in counts[1:]], "Note"]].rename(columns={"rank": "Rank"})
         report.table(name, title, shown, part, note)

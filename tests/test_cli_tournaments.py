@@ -12,6 +12,7 @@ import pytest
 
 from agents.training import untrained_checkpoint
 from arena.files import relative_path
+from tests.command_line import Done, in_process
 
 TINY_DISRUPT = ["--episodes", "300", "--eval-every", "100", "--num-envs", "50", "--learning-starts", "2000",
                 "--batch-size", "128", "--buffer-size", "20000"]
@@ -22,7 +23,7 @@ def arena(*args: str, timeout: int = 300, cwd=None) -> subprocess.CompletedProce
                           timeout=timeout, cwd=cwd)
 
 
-def assert_one_line_error(done: subprocess.CompletedProcess, *fragments: str) -> None:
+def assert_one_line_error(done: subprocess.CompletedProcess | Done, *fragments: str) -> None:
     assert done.returncode != 0
     assert "Traceback" not in done.stderr and "Traceback" not in done.stdout
     lines = [line for line in done.stderr.splitlines() if line.strip()]
@@ -55,7 +56,7 @@ def test_crossplay_writes_tables_and_a_rerun_comes_from_the_cache(zoo, tmp_path)
     assert run["settings"]["count"] == 60 and len(run["population"]) == 4
     assert set(run["configuration_sets"]) == {"keep-away", "physical-deception"}
     assert (out / "report" / "REPORT.md").is_file() and (out / "report" / "figure2.png").is_file()
-    again = arena(*args, "--no-report")
+    again = in_process(*args, "--no-report")
     assert again.returncode == 0, again.stderr
     assert "8 cells (8 from the cache)" in again.stdout
     pd.testing.assert_frame_equal(pd.read_parquet(out / "episodes.parquet"), episodes)
@@ -75,12 +76,12 @@ def test_disrupt_trains_against_frozen_teams_and_writes_curves(zoo, tmp_path) ->
     disruptors = sorted((out / "disruptors" / "keep-away").glob("m3ddpg-*/seed-*"))
     assert [d.name for d in disruptors] == ["seed-0", "seed-1"]
     # a victim given as a path; the disruptor checkpoints are themselves loadable populations
-    by_path = arena("disrupt", "--victim", str(zoo / "keep-away-maddpg"), "--seeds", "0", "--out",
-                    str(tmp_path / "by-path"), "--cache", str(tmp_path / "cache"), *TINY_DISRUPT)
+    by_path = in_process("disrupt", "--victim", str(zoo / "keep-away-maddpg"), "--seeds", "0", "--out",
+                         str(tmp_path / "by-path"), "--cache", str(tmp_path / "cache"), *TINY_DISRUPT)
     assert by_path.returncode == 0, by_path.stderr
     assert set(pd.read_csv(tmp_path / "by-path" / "curves.csv").victim_algo) == {"maddpg"}
-    crossed = arena("crossplay", "--envs", "keep-away", "--population", str(disruptors[0]), "--configs", "10",
-                    "--out", str(tmp_path / "x"), "--cache", str(tmp_path / "cache"))
+    crossed = in_process("crossplay", "--envs", "keep-away", "--population", str(disruptors[0]), "--configs",
+                         "10", "--out", str(tmp_path / "x"), "--cache", str(tmp_path / "cache"))
     assert crossed.returncode == 0, crossed.stderr
     assert set(pd.read_parquet(tmp_path / "x" / "episodes.parquet").adversary_algo) == {"ddpg"}
 
@@ -97,39 +98,41 @@ def test_bad_input_is_one_line_and_leaves_results_alone(case, zoo, tmp_path) -> 
     if case in ("corrupt-meta", "corrupt-weights", "wrong-shape"):
         untrained_checkpoint(broken, "keep-away")
     if case == "unknown-env":
-        done, expect = arena("crossplay", "--envs", "tag", "--population", str(zoo), *common), ["unknown scenario"]
+        done, expect = in_process("crossplay", "--envs", "tag", "--population", str(zoo), *common), ["unknown scenario"]
     elif case == "missing-checkpoint":
-        done, expect = arena("crossplay", "--population", str(tmp_path / "nope"), *common), ["does not exist"]
+        done, expect = in_process("crossplay", "--population", str(tmp_path / "nope"), *common), ["does not exist"]
     elif case == "corrupt-meta":
         (broken / "meta.json").write_text("{ not json")
-        done, expect = arena("crossplay", "--envs", "keep-away", "--population", str(broken), *common), \
+        done, expect = in_process("crossplay", "--envs", "keep-away", "--population", str(broken), *common), \
             ["meta.json", "not valid JSON"]
     elif case == "corrupt-weights":
         weights = broken / "weights.safetensors"
         weights.write_bytes(weights.read_bytes()[:-7] + b"garbage")
-        done, expect = arena("crossplay", "--envs", "keep-away", "--population", str(broken), *common), \
+        done, expect = in_process("crossplay", "--envs", "keep-away", "--population", str(broken), *common), \
             ["weights.safetensors", "sha256"]
     elif case == "other-scenario":
-        done, expect = arena("crossplay", "--envs", "predator-prey", "--population", str(zoo), *common), \
+        done, expect = in_process("crossplay", "--envs", "predator-prey", "--population", str(zoo), *common), \
             ["no team for predator-prey"]
     elif case == "wrong-shape":
         meta = json.loads((broken / "meta.json").read_text())
         meta["agents"][1]["obs_dim"] = 7
         (broken / "meta.json").write_text(json.dumps(meta))
-        done, expect = arena("crossplay", "--envs", "keep-away", "--population", str(broken), *common), \
+        done, expect = in_process("crossplay", "--envs", "keep-away", "--population", str(broken), *common), \
             ["agent_0", "sizes"]
     elif case == "unknown-victim":
-        done, expect = arena("disrupt", "--victim", "qmix", "--population", str(zoo), *common), ["unknown victim"]
+        done, expect = in_process("disrupt", "--victim", "qmix", "--population", str(zoo), *common), ["unknown victim"]
     elif case == "victim-not-in-population":
-        done, expect = arena("disrupt", "--victim", "ddpg", "--envs", "keep-away", "--population", str(zoo),
+        done, expect = in_process("disrupt", "--victim", "ddpg", "--envs", "keep-away", "--population", str(zoo),
                              *common), ["normal team is ddpg", "keep-away"]
     elif case == "out-is-file":
-        done, expect = arena("crossplay", "--envs", "keep-away", "--population", str(zoo), "--out",
+        done, expect = in_process("crossplay", "--envs", "keep-away", "--population", str(zoo), "--out",
                              str(out / "episodes.parquet")), ["is a file"]
     elif case == "bad-configs":
-        done, expect = arena("crossplay", "--configs", "0", "--population", str(zoo), *common), ["between 1 and 2500"]
+        done = in_process("crossplay", "--configs", "0", "--population", str(zoo), *common)
+        expect = ["between 1 and 2500"]
     else:
-        done, expect = arena("crossplay", "--backend", "dask", "--population", str(zoo), *common), ["--scheduler"]
+        done = in_process("crossplay", "--backend", "dask", "--population", str(zoo), *common)
+        expect = ["--scheduler"]
     assert_one_line_error(done, *expect)
     assert (out / "episodes.parquet").read_text() == "earlier results\n"
     assert sorted(p.name for p in out.iterdir()) == ["episodes.parquet"]
@@ -140,15 +143,15 @@ def test_report_combines_runs_and_draws_training_curves(zoo, tmp_path) -> None:
     done = arena("train", "--env", "keep-away", "--episodes", "100", "--num-envs", "20", "--log-every", "20",
                  "--learning-starts", "100000", "--buffer-size", "5000", "--out", str(trained))
     assert done.returncode == 0, done.stderr
-    crossed = arena("crossplay", "--envs", "keep-away", "--population", str(trained), "--population",
-                    str(zoo / "keep-away-m3ddpg"), "--configs", "20", "--out", str(tmp_path / "x"), "--cache",
-                    str(tmp_path / "cache"), "--no-report")
+    crossed = in_process("crossplay", "--envs", "keep-away", "--population", str(trained), "--population",
+                         str(zoo / "keep-away-m3ddpg"), "--configs", "20", "--out", str(tmp_path / "x"), "--cache",
+                         str(tmp_path / "cache"), "--no-report")
     assert crossed.returncode == 0, crossed.stderr
     assert not (tmp_path / "x" / "report").exists()
-    done = arena("report", str(tmp_path / "x"), "--out", str(tmp_path / "report"))
+    done = in_process("report", str(tmp_path / "x"), "--out", str(tmp_path / "report"))
     assert done.returncode == 0, done.stderr
     report = (tmp_path / "report" / "REPORT.md").read_text()
     assert "Training curves" in report and (tmp_path / "report" / "training_curves.png").is_file()
     assert f"`{relative_path(trained)}`" in report  # provenance lists the checkpoints, relative to the working folder
-    missing = arena("report", str(tmp_path / "nothing"))
+    missing = in_process("report", str(tmp_path / "nothing"))
     assert_one_line_error(missing, "does not exist")

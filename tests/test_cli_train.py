@@ -10,6 +10,7 @@ import sys
 import pytest
 
 from agents.checkpoint import load_checkpoint
+from tests.command_line import in_process
 
 TINY = ["--batch-size", "64", "--buffer-size", "20000", "--learning-starts", "500", "--num-envs", "20",
         "--log-every", "100", "--save-every", "100"]
@@ -64,7 +65,7 @@ def test_bad_values_get_one_line(args: list[str], message: str) -> None:
 
         if torch.cuda.is_available():
             pytest.skip("a CUDA device is present")
-    done = arena("train", *args, timeout=60)
+    done = in_process("train", *args)
     assert done.returncode != 0
     assert "Traceback" not in done.stderr + done.stdout
     assert done.stderr.strip().count("\n") == 0 and message in done.stderr, done.stderr

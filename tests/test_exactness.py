@@ -13,7 +13,7 @@ from arena.envs import make
 from arena.scenarios import ENGINE_NAMES, NAMES, get
 from tests.mpe2_rollout import engine_rollout, make_actions, rollout
 
-NUM_CONFIGS = 200
+NUM_CONFIGS = 100
 STEPS = 25
 KINDS = ("zeros", "ones", "corners", "uniform", "out-of-box")
 

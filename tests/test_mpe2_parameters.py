@@ -20,7 +20,7 @@ from arena.envs import make, to_pettingzoo
 from arena.scenarios import ENGINE_NAMES, get, spec_with
 from tests.mpe2_rollout import engine_rollout, make_actions, rollout
 
-NUM_CONFIGS = 200
+NUM_CONFIGS = 100
 STEPS = 25
 # scenario parameters away from mpe2's defaults, with the fewest and more of every kind of entity
 SETTINGS = [

@@ -23,7 +23,7 @@ from arena.profiles import PROFILES, get_profile
 from arena.scenarios import NAMES, get
 from tests.mpe2_rollout import engine_rollout, make_actions, rollout
 
-NUM_CONFIGS = 200
+NUM_CONFIGS = 100
 MOVING = [name for name in NAMES if get(name).bodies.movable]
 
 

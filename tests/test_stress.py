@@ -5,8 +5,6 @@ work."""
 
 from __future__ import annotations
 
-import subprocess
-import sys
 from dataclasses import dataclass, replace
 from typing import ClassVar
 
@@ -18,6 +16,7 @@ import torch
 from arena.envs import MAX_CYCLES, make
 from arena.physics import Dynamics
 from results.report import write_report
+from tests.command_line import in_process
 from tournaments import crossplay, stress
 from tournaments.evaluation import EvaluationSettings, evaluate
 from tournaments.population import load_population
@@ -206,9 +205,8 @@ def test_a_custom_threat_plugs_in_and_strength_zero_is_the_crossplay(blindfold, 
     ("keep-away", ["--strengths", "0.1"], ["--strengths needs one --threat"]),
 ])
 def test_bad_threats_are_one_line_errors_before_any_work(envs, flags, fragments, tmp_path) -> None:
-    done = subprocess.run([sys.executable, "-m", "arena.cli", "stress", "--envs", envs, *flags, "--out",
-                           str(tmp_path / "out"), "--cache", str(tmp_path / "cache")],
-                          capture_output=True, text=True, timeout=300)
+    done = in_process("stress", "--envs", envs, *flags, "--out", str(tmp_path / "out"), "--cache",
+                      str(tmp_path / "cache"))
     lines = [line for line in done.stderr.splitlines() if line.strip()]
     assert done.returncode == 1 and len(lines) == 1 and lines[0].startswith("error: "), done.stderr
     assert all(fragment in lines[0] for fragment in fragments), lines[0]
