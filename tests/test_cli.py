@@ -8,6 +8,7 @@ import sys
 from typer.testing import CliRunner
 
 from arena.cli import app
+from tests.command_line import in_process
 
 runner = CliRunner()
 
@@ -54,3 +55,24 @@ def test_console_script_is_installed() -> None:
     completed = subprocess.run(["arena", "--help"], capture_output=True, text=True, timeout=120)
     assert completed.returncode == 0 and "configs" in completed.stdout
 
+
+
+def test_help_lists_every_command_without_importing_the_library() -> None:
+    """Typer builds every command's options before parsing; `arena --help` must still import no part of the
+    library above the engine (each command's settings module imports torch, pandas or matplotlib)."""
+    import typer
+
+    code = ("import sys\nsys.argv = ['arena', '--help']\nfrom arena.cli import main\ntry:\n    main()\n"
+            "except SystemExit:\n    pass\n"
+            "print('imported:', sorted(m for m in ('torch', 'pandas', 'matplotlib', 'scipy') if m in sys.modules))")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0 and done.stdout.strip().endswith("imported: []"), done.stdout + done.stderr
+    for name in typer.main.get_command(app).commands:  # type: ignore[attr-defined]
+        assert f" {name} " in done.stdout, name
+
+
+def test_the_invoked_command_and_group_keep_their_options() -> None:
+    for args, flags in ((["crossplay"], ["--configs", "--population", "--jobs"]),
+                        (["zoo", "train"], ["--batch", "--jobs", "--work"]), (["zoo", "list"], ["--zoo"])):
+        shown = in_process(*args, "--help")
+        assert shown.returncode == 0 and all(flag in shown.stdout for flag in flags), (args, shown.stdout)

@@ -10,7 +10,7 @@ from typing import Any, cast
 import typer
 
 from arena.cli import onnx, scenarios, tournaments, training  # noqa: F401  (each registers its commands on `app`)
-from arena.cli.application import app
+from arena.cli.application import app, invoked_only
 
 __all__ = ["app", "main"]
 
@@ -22,7 +22,8 @@ def main() -> None:
 
     warnings.formatwarning = lambda message, category, *rest: f"warning: {message}\n"  # one line, no excerpt
     try:
-        code = app(standalone_mode=False)  # the code of a typer.Exit raised inside a command
+        # the code of a typer.Exit raised inside a command
+        code = invoked_only(app, sys.argv[1:])(standalone_mode=False)
     except typer.Exit as done:
         code = done.exit_code
     except typer.Abort:

@@ -5,7 +5,8 @@ layers never import upper ones."""
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+import copy
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from importlib import import_module
 from pathlib import Path
@@ -46,6 +47,44 @@ ZooOption = Annotated[Path, typer.Option("--zoo", help="The zoo folder.", show_d
                                          default_factory=lambda: import_module("agents.model_zoo").ZOO_DIR)]
 WorkOption = Annotated[Path, typer.Option("--work", help="Folder of the members' runs and resumable state.")]
 
+
+
+def invoked_only(typer_app: typer.Typer, argv: Sequence[str]) -> typer.Typer:
+    """`typer_app` with options only on the command that `argv` invokes; every other command keeps its name and
+    help. Typer builds the options of every registered command before it parses anything, and building a
+    command's options imports its settings' module (`arena.settings.Fields`), so with all of them `arena --help`
+    would import the whole library. Groups take no options of their own, so the first word not starting with
+    '-' names the command or group, at each level."""
+    words = [word for word in argv if not word.startswith("-")]
+    name = words[0] if words else None
+    pruned = copy.copy(typer_app)
+    pruned.registered_commands = [
+        info if name is not None and (info.name or info.callback.__name__.replace("_", "-")) == name  # type: ignore[union-attr]
+        else _listed_only(info) for info in typer_app.registered_commands]
+    pruned.registered_groups = []
+    for group in typer_app.registered_groups:
+        sub = copy.copy(group)
+        assert sub.typer_instance is not None, "every group of the arena app is a typer app"
+        rest = argv[list(argv).index(name) + 1:] if name is not None and name == group.name else ()
+        sub.typer_instance = invoked_only(sub.typer_instance, rest)
+        pruned.registered_groups.append(sub)
+    return pruned
+
+
+def _listed_only(info: typer.models.CommandInfo) -> typer.models.CommandInfo:
+    """The command as a listing shows it (name, help), without its options."""
+    assert info.callback is not None, "every arena command has a callback"
+    listed = copy.copy(info)
+    listed.callback = _named_like(info.callback)
+    return listed
+
+
+def _named_like(callback: Callable[..., Any]) -> Callable[[], None]:
+    def listed() -> None:
+        raise AssertionError("a command listed for --help is never invoked")
+
+    listed.__name__, listed.__doc__ = callback.__name__, callback.__doc__
+    return listed
 
 
 def fail(message: str) -> NoReturn:
