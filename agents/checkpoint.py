@@ -52,6 +52,9 @@ ITEMSIZES = {"F32": 4, "F64": 8}  # the safetensors dtypes an actor may have, an
 ONNX_DIR = "onnx"  # an imported checkpoint's ONNX actors, where they are not plain MLPs
 SIDES = ("normal", "adversary", "all")  # a team is one side of a checkpoint, or all its agents
 OUTPUTS = ("logits", "actions")  # what an actor's network gives: logits to sample from, or the actions themselves
+# how an agent acts on its logits: Box actions (Gumbel-softmax samples, the paper's) or mpe2's discrete default (a
+# categorical sample, mapped to forces as mpe2 maps Discrete(5)); an imported record without "actions" is continuous
+ACTIONS = ("continuous", "discrete")
 # an imported team's algorithm label: shown in tables, figures and file names
 LABEL = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.+-]{0,39}")
 MODEL_FILE = re.compile(rf"{ONNX_DIR}/[A-Za-z0-9_-]{{1,64}}\.onnx")
@@ -158,7 +161,20 @@ class Checkpoint:
 
     @property
     def sha256(self) -> str:
-        return str(self.meta["weights_sha256"])
+        """The team's identity in caches, tables and disruptors' records: its weights' hash, or, where an imported
+        agent acts otherwise than by Gumbel-softmax samples of logits, a hash of that and of how each agent acts
+        (the same weights acting on other actions are another team)."""
+        weights = str(self.meta["weights_sha256"])
+        imported = self.meta.get("imported", {})
+        acting = {agent: [record["outputs"], record.get("actions", ACTIONS[0])] for agent, record in imported.items()
+                  if (record["outputs"], record.get("actions", ACTIONS[0])) != (OUTPUTS[0], ACTIONS[0])}
+        if not acting:
+            return weights
+        return hashlib.sha256(json.dumps([weights, acting], sort_keys=True).encode()).hexdigest()
+
+    def discrete(self, agent: str) -> bool:
+        """Whether `agent` acts with discrete actions (mpe2's Discrete(act_dim) default) rather than Box ones."""
+        return bool(self.meta.get("imported", {}).get(agent, {}).get("actions") == "discrete")
 
     def outputs_actions(self, agents: Sequence[str]) -> bool:
         """Whether the networks of `agents` give actions (imported models that act directly) rather than logits;
@@ -311,9 +327,14 @@ def load_checkpoint(path: str | Path) -> Checkpoint:
                               f"{list(spec.agents)}")
     imported = meta.get("imported", {})
     if (not isinstance(imported, dict) or not set(imported) <= set(spec.agents)
-            or not all(isinstance(record, dict) and record.get("outputs") in OUTPUTS for record in imported.values())):
+            or not all(isinstance(record, dict) and record.get("outputs") in OUTPUTS
+                       and record.get("actions", ACTIONS[0]) in ACTIONS for record in imported.values())):
         raise CheckpointError(f"{meta_path}: 'imported' must map agents of {scenario} to records whose 'outputs' is "
-                              f"{' or '.join(OUTPUTS)}")
+                              f"{' or '.join(OUTPUTS)} and whose 'actions', if given, {' or '.join(ACTIONS)}")
+    for agent, record in imported.items():
+        if record.get("actions") == "discrete" and record["outputs"] != "logits":
+            raise CheckpointError(f"{meta_path}: {agent} acts with discrete actions, which are sampled from logits; "
+                                  "its 'outputs' must be 'logits'")
     for agent, obs_dim in zip(agents, spec.obs_dims, strict=True):
         if agent.role != spec.role(agent.name):
             raise CheckpointError(f"{meta_path}: {agent.name} has role {agent.role[:30]!r}, {scenario} says "

@@ -5,8 +5,8 @@ Each agent's actor becomes `<agent>.onnx`, the same network as ours: input `obs`
 with ReLU between them, output `logits` (batch, act_dim) (`actions` for an imported team whose networks act
 directly), in the weights' float type. `layout.json` beside them says what goes in and what comes out: the
 scenario and its mpe2 environment, the world profile, and per agent its role, algorithm, file, observation and
-action sizes and how the arena acts on the output. The graphs are standard ONNX of opset `OPSET`, which every
-onnxruntime since 1.12 runs.
+action sizes, its action space (mpe2's Box, or its Discrete default) and how the arena acts on the output. The
+graphs are standard ONNX of opset `OPSET`, which every onnxruntime since 1.12 runs.
 """
 
 from __future__ import annotations
@@ -25,6 +25,8 @@ ACTING = {
     "logits": "softmax(logits + g), g = -log(-log(U)), U ~ Uniform(0, 1) per action component: the Gumbel-softmax "
               "sample the arena acts with (softmax(logits) when evaluating deterministically)",
     "actions": "the output is the action itself",
+    "discrete": "argmax(logits + g), g as above: a categorical sample of softmax(logits), the Discrete(act_dim) "
+                "action of mpe2's continuous_actions=False (argmax(logits) when evaluating deterministically)",
 }
 
 
@@ -71,18 +73,22 @@ def export_onnx(path: str | Path, out: str | Path) -> list[Path]:
         atomic_write_bytes(out / f"{info.name}.onnx", data)
         written.append(out / f"{info.name}.onnx")
         outputs = "actions" if checkpoint.outputs_actions([info.name]) else "logits"
+        acting = "discrete" if checkpoint.discrete(info.name) else outputs
         entries.append({"name": info.name, "role": info.role, "algorithm": info.algorithm,
                         "file": f"{info.name}.onnx", "sha256": hashlib.sha256(data).hexdigest(),
                         "input": {"name": "obs", "shape": ["batch", info.obs_dim],
                                   "dtype": str(checkpoint.layers(info.name)[0][0].dtype).removeprefix("torch.")},
-                        "output": {"name": outputs, "shape": ["batch", info.act_dim]}, "acting": ACTING[outputs]})
+                        "output": {"name": outputs, "shape": ["batch", info.act_dim]},
+                        "action": f"Discrete({info.act_dim})" if acting == "discrete" else
+                                  f"Box(0, 1, ({info.act_dim},))", "acting": ACTING[acting]})
     layout: dict[str, Any] = {
         "format": "arena-onnx-export", "scenario": spec.name, "mpe2_env": spec.mpe2_module,
         "profile": checkpoint.meta["profile"], "checkpoint": str(checkpoint.path),
-        "weights_sha256": checkpoint.sha256,
+        "weights_sha256": checkpoint.meta["weights_sha256"],
         "observation": f"each agent's observation exactly as {spec.mpe2_module}'s parallel_env returns it for that "
                        "agent (and as arena.envs.to_pettingzoo does), a float vector of obs_dim entries",
-        "action": f"Box(0, 1, ({spec.act_dim},)) per agent, mpe2's continuous actions",
+        "action": "each agent's action space (its 'action'): mpe2's continuous Box(0, 1, (act_dim,)), or its "
+                  "default Discrete(act_dim) for a team trained on that",
         "agents": entries,
     }
     write_json(layout, out / LAYOUT)

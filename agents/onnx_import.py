@@ -27,6 +27,7 @@ import numpy as np
 import torch
 
 from agents.checkpoint import (
+    ACTIONS,
     LABEL,
     META,
     ONNX_DIR,
@@ -58,6 +59,10 @@ class ImportSettings:
                                      "softmax under --deterministic, as our teams) or 'actions' (taken as they are).")
     onnxruntime: bool = setting(False, "Play every model in onnxruntime, plain MLPs too (by default those become the "
                                        "arena's own stacked weights, which play at native speed).")
+    actions: str = setting("continuous", "How the team acts on its logits: 'continuous' (Box actions, as ours) or "
+                                         "'discrete' (a team trained on mpe2's default Discrete(5): a categorical "
+                                         "sample under the same noise, argmax under --deterministic, moved as mpe2 "
+                                         "moves that action).")
     profile: str = profile_setting()
     seed: int = setting(0, "The outside training run's seed, recorded in meta.json.")
     episodes: int = setting(0, "The outside training run's episodes, recorded in meta.json (0: not given).")
@@ -65,6 +70,10 @@ class ImportSettings:
     def __post_init__(self) -> None:
         if self.outputs not in OUTPUTS:
             raise SettingsError(f"outputs must be {' or '.join(OUTPUTS)}, got {self.outputs!r}")
+        if self.actions not in ACTIONS:
+            raise SettingsError(f"actions must be {' or '.join(ACTIONS)}, got {self.actions!r}")
+        if self.actions == "discrete" and self.outputs != "logits":
+            raise SettingsError("discrete actions are sampled from logits: --actions discrete needs --outputs logits")
         get_profile(self.profile)
         if self.seed < 0 or self.episodes < 0:
             raise SettingsError(f"seed and episodes must be zero or positive, got {self.seed} and {self.episodes}")
@@ -184,7 +193,7 @@ def import_onnx(scenario: str, models: Mapping[str, str | Path], label: str, out
     record = {"outputs": settings.outputs, "representation": "weights" if converted else "onnx",
               "models": [{"for": s.key, "agents": s.agents, "source": s.actor.source, "sha256": s.actor.sha256,
                           "layout": s.actor.layout} for s in sources]}
-    imported = {agent: {"outputs": settings.outputs, "source_sha256": source.actor.sha256}
+    imported = {agent: {"outputs": settings.outputs, "actions": settings.actions, "source_sha256": source.actor.sha256}
                 for source in sources for agent in source.agents}
     algorithms = dict.fromkeys(spec.agents, label)
     files: dict[str, bytes] = {}

@@ -32,7 +32,7 @@ class Copy(NamedTuple):
 
 class OnnxTeam:
     """Like `agents.teams.TeamPolicy`: `agents`, `logits(obs)` (K, B, act_dim) in `agents` order (the actions
-    where `outputs_actions`), and `act(obs)`."""
+    where `outputs_actions`), `discrete_agents` and `act(obs)`."""
 
     def __init__(self, checkpoint: Checkpoint, side: str = "all", dtype: torch.dtype = torch.float32,
                  device: str | torch.device = "cpu") -> None:
@@ -44,6 +44,7 @@ class OnnxTeam:
         self.checkpoint, self.side, self.dtype, self.device = checkpoint, side, dtype, torch.device(device)
         self.agents = checkpoint.side_agents(side)
         self.outputs_actions = checkpoint.outputs_actions(self.agents)
+        self.discrete_agents = [agent for agent in self.agents if checkpoint.discrete(agent)]
         self.obs_dims = {a.name: a.obs_dim for a in checkpoint.agents}
         # models of one IR and opset version merge into one graph: one onnxruntime call per step for all of them
         merged: dict[tuple[object, ...], tuple[Any, list[Copy]]] = {}
@@ -102,5 +103,5 @@ class OnnxTeam:
     @torch.no_grad()
     def act(self, obs: dict[str, Tensor], generator: torch.Generator | None = None,
             deterministic: bool = False) -> dict[str, Tensor]:
-        return dict(zip(self.agents, actions_of(self.logits(obs), self.outputs_actions, generator, deterministic),
-                        strict=True))
+        return actions_of(self.agents, self.logits(obs), self.outputs_actions, self.discrete_agents, generator,
+                          deterministic)

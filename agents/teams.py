@@ -6,6 +6,11 @@ A team is a set of a scenario's agents with one network per agent: `logits(obs)`
 checkpoints of zero weights) play as stacked weights (`TeamPolicy`, here); imported ONNX graphs of any other
 shape play through onnxruntime (`agents.onnx_team.OnnxTeam`, loaded only for such checkpoints). Both take their
 side's agents from `Checkpoint.side_agents` and their actions from `agents.sampling.actions_of`.
+
+An agent acts with Box actions (Gumbel-softmax samples of its logits, the paper's) or, if it is among
+`discrete_agents` (an imported team trained on mpe2's discrete default), with a categorical sample of its logits
+from the same noise: `act` gives that agent's action as an index (B,), which whoever steps the env turns into the
+Box action mpe2 makes of it (`BatchedEnv.discrete_actions`, which follows the world's profile).
 """
 
 from __future__ import annotations
@@ -32,6 +37,7 @@ class Team(Protocol):
 
     agents: list[str]
     outputs_actions: bool
+    discrete_agents: list[str]  # those of `agents` that act with discrete actions
 
     def logits(self, obs: dict[str, Tensor]) -> Tensor:
         """(K, B, act_dim) for the team's K agents, in `agents` order."""
@@ -51,7 +57,8 @@ class TeamPolicy:
 
     `act(obs)` maps a dict agent -> (B, obs_dim) to a dict agent -> (B, act_dim) of Gumbel-softmax samples, the
     original evaluation's actions, drawn from `generator`; `deterministic=True` gives softmax(logits) instead.
-    The networks of an imported team that act directly (`outputs_actions`) give the actions themselves.
+    Discrete agents get indices (B,) (`agents.sampling.actions_of`). The networks of an imported team that act
+    directly (`outputs_actions`) give the actions themselves.
     """
 
     def __init__(self, checkpoint: Checkpoint, side: str = "all", dtype: torch.dtype = torch.float32,
@@ -66,6 +73,7 @@ class TeamPolicy:
         self.checkpoint = checkpoint
         self.side = side
         self.outputs_actions = checkpoint.outputs_actions(self.agents)
+        self.discrete_agents = [agent for agent in self.agents if checkpoint.discrete(agent)]
         self.obs_dims = {a.name: a.obs_dim for a in checkpoint.agents}
         self.max_obs = max(self.obs_dims[agent] for agent in self.agents)
         self.network = EnsembleMLP(len(self.agents), self.max_obs, checkpoint.hidden, checkpoint.spec.act_dim,
@@ -88,8 +96,8 @@ class TeamPolicy:
     @torch.no_grad()
     def act(self, obs: dict[str, Tensor], generator: torch.Generator | None = None,
             deterministic: bool = False) -> dict[str, Tensor]:
-        return dict(zip(self.agents, actions_of(self.logits(obs), self.outputs_actions, generator, deterministic),
-                        strict=True))
+        return actions_of(self.agents, self.logits(obs), self.outputs_actions, self.discrete_agents, generator,
+                          deterministic)
 
 
 class Lineup:
@@ -103,6 +111,7 @@ class Lineup:
             raise SettingsError("a lineup needs teams whose networks all give logits or all give actions")
         self.parts = parts
         self.agents = [agent for part in parts for agent in part.agents]
+        self.discrete_agents = [agent for part in parts for agent in part.discrete_agents]
         self.outputs_actions = kinds.pop()
 
     def logits(self, obs: dict[str, Tensor]) -> Tensor:
@@ -112,8 +121,8 @@ class Lineup:
     def act(self, obs: dict[str, Tensor], generator: torch.Generator | None = None,
             deterministic: bool = False) -> dict[str, Tensor]:
         """Each part's actions in turn, drawn from one generator."""
-        return dict(zip(self.agents, actions_of(self.logits(obs), self.outputs_actions, generator, deterministic),
-                        strict=True))
+        return actions_of(self.agents, self.logits(obs), self.outputs_actions, self.discrete_agents, generator,
+                          deterministic)
 
 
 def team_policy(checkpoint: Checkpoint, side: str = "all", dtype: torch.dtype = torch.float32,

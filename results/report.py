@@ -91,7 +91,9 @@ def rules(settings: ReportSettings, margins: dict[str, float]) -> str:
 - **Head-to-head.** The probability of improvement (as in rliable): P(X > Y), over pairs of an X normal run and a
   Y normal run, against the same adversary on the same configuration, ties counting one half.
 - **Actions.** Gumbel-softmax samples as in the original evaluation, from a noise stream fixed per configuration
-  (every cell sees the same noise), unless the run says `deterministic`.
+  (every cell sees the same noise), unless the run says `deterministic`. A team imported with discrete actions
+  (mpe2's default) plays argmax(logits + noise) on the same noise, a categorical sample (argmax(logits) when
+  deterministic), as mpe2 moves that discrete action.
 """
 
 

@@ -71,6 +71,7 @@ class TorchTeam:
 
     def __init__(self, modules, outputs_actions=False) -> None:
         self.agents, self.modules, self.outputs_actions = list(modules), modules, outputs_actions
+        self.discrete_agents: list[str] = []
 
     def logits(self, obs):
         with torch.no_grad():

@@ -103,6 +103,7 @@ class LearnerTeam:
     def __init__(self, learner: Learner, run: int = 0) -> None:
         self.learner = learner
         self.agents = list(learner.spec.agents)
+        self.discrete_agents: list[str] = []  # learners act with Box actions
         n = learner.spec.num_agents
         self.actors = learner.actors.members(slice(run * n, (run + 1) * n))
 

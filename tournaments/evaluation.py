@@ -3,7 +3,9 @@
 Reproducibility is by construction, not by luck of floating point:
 - every configuration has its own fixed stream of Gumbel noise, row c of one (SET_SIZE, 25, N, A) tensor of
   uniforms drawn from `noise_seed`; all cells share it (common random numbers), so two cells differ only by
-  their policies;
+  their policies. A Box agent acts with softmax(logits + g), g = -log(-log U); an agent of a team that acts with
+  discrete actions (mpe2's default) with argmax(logits + g), a categorical sample of softmax(logits) from the
+  same noise (the Gumbel-max trick), stepped as the Box action mpe2 makes of that discrete action;
 - configurations are always evaluated in the same aligned blocks of `BLOCK` (block b holds configurations
   b*BLOCK .. (b+1)*BLOCK - 1 of the set, even when fewer are asked for), because SIMD tails and BLAS kernels
   make the last bits of a float depend on the batch shape (measured: a batch of 257 or 3 differs from one of
@@ -114,6 +116,7 @@ def evaluate(scenario: str, normal: Team, adversary: Team, settings: EvaluationS
     normal_rows = [spec.agents.index(agent) for agent in spec.normal_team]
     adversary_rows = [spec.agents.index(agent) for agent in spec.adversary_team]
     acting = [spec.agents.index(agent) for team in (normal, adversary) if team.outputs_actions for agent in team.agents]
+    discrete = [spec.agents.index(agent) for team in (normal, adversary) for agent in team.discrete_agents]
     shifts = [shift for threat in threats if (shift := threat.dynamics(spec)) is not None]
     if len(shifts) > 1:
         raise SettingsError(f"{spec.name}: one threat at a time may shift the physics")
@@ -138,7 +141,10 @@ def evaluate(scenario: str, normal: Team, adversary: Team, settings: EvaluationS
                     obs = threat.observe(obs, episode)
                 episode.obs = obs
                 logits = torch.cat((normal.logits(obs), adversary.logits(obs)))[order]  # (N, B, A)
-                actions = softmax(logits if noise is None else logits + noise[t])
+                noisy = logits if noise is None else logits + noise[t]
+                actions = softmax(noisy)
+                if discrete:  # a categorical sample under the same noise (Gumbel-max), or the argmax: its Box action
+                    actions[discrete] = env.discrete_actions[noisy[discrete].argmax(-1)]
                 if acting:  # the noise stays aligned with the agents whatever the teams output
                     actions[acting] = logits[acting]
                 for threat in threats:

@@ -3,7 +3,8 @@
 `reference_evaluate` computes what `tournaments.evaluation.evaluate` computes (same configurations, same
 per-configuration Gumbel noise, same returns) with none of its batching: it imposes configuration i on mpe2's
 ParallelEnv, asks each team for its logits on a batch of one, adds that configuration's noise row, steps with a
-dict of actions and sums the rewards. It is the baseline of the differential test
+dict of actions (a discrete agent's the one-hot of its noisy argmax, the Box action of mpe2's discrete action)
+and sums the rewards. It is the baseline of the differential test
 (tests/test_reference_evaluation.py) and of the speed benchmark (benchmarks/crossplay_speed.py), so it is kept
 simple rather than fast. Importing it does not load mpe2; calling it does.
 """
@@ -85,6 +86,9 @@ def reference_evaluate(scenario: str, normal_team: Team, adversary_team: Team, c
                             continue
                         if not deterministic:
                             logits = logits + gumbel[t, agents.index(agent)].to(torch_dtype)
+                        if agent in team.discrete_agents:  # mpe2's discrete action k moves as its one-hot Box action
+                            actions[agent] = np.eye(spec.act_dim, dtype=numpy_dtype)[int(logits.argmax())]
+                            continue
                         actions[agent] = softmax(logits).numpy().astype(numpy_dtype)
                 returned, rewards, *_ = env.step(actions)
                 for agent in agents:
