@@ -4,15 +4,13 @@ tests/test_exactness.py)."""
 
 from __future__ import annotations
 
-import types
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
 import torch
-from pettingzoo.test import max_cycles_test, parallel_api_test
-from pettingzoo.utils.conversions import parallel_to_aec
+from pettingzoo.test import parallel_api_test
 
 from arena.configs import ConfigSetError, load
 from arena.configs.reference import generate, mpe2_env
@@ -128,16 +126,6 @@ def test_max_cycles() -> None:
     assert truncated == [False] * 6 + [True]
     with pytest.raises(RuntimeError, match="after 7 steps"):
         env.step(actions)
-
-
-@pytest.mark.parametrize("name", ENGINE_NAMES)
-def test_pettingzoo_max_cycles(name: str) -> None:
-    """PettingZoo's own max_cycles_test, on the view as a module with mpe2's env and parallel_env."""
-    def parallel_env(**kwargs: Any) -> Any:
-        return to_pettingzoo(name, **kwargs)
-
-    max_cycles_test(types.SimpleNamespace(parallel_env=parallel_env,
-                                          env=lambda **kwargs: parallel_to_aec(parallel_env(**kwargs))))
 
 
 @pytest.mark.parametrize("name", ENGINE_NAMES)

@@ -4,12 +4,17 @@ from __future__ import annotations
 
 import multiprocessing
 import pickle
+import re
+import types
+import warnings
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
 import torch
-from pettingzoo.test import parallel_api_test
+from pettingzoo.test import max_cycles_test, parallel_api_test, parallel_seed_test, state_test
+from pettingzoo.utils.conversions import parallel_to_aec
 
 from arena.configs import load
 from arena.configs.reference import impose, mpe2_env, read_world
@@ -21,6 +26,25 @@ from arena.scenarios import ENGINE_NAMES
 @pytest.mark.parametrize("name", ENGINE_NAMES)
 def test_parallel_api(name: str) -> None:
     parallel_api_test(to_pettingzoo(name, seed=0), num_cycles=100)
+
+
+@pytest.mark.parametrize("continuous", [False, True])
+@pytest.mark.parametrize("name", ENGINE_NAMES)
+def test_pettingzoos_seed_max_cycles_and_state_tests(name: str, continuous: bool) -> None:
+    """PettingZoo's own tests, in both action modes (each samples its own actions): the AEC ones on the view
+    through PettingZoo's parallel_to_aec, as mpe2's `env()` is its parallel env converted. state_test reports
+    most of what it finds as warnings, so warnings fail here."""
+    def parallel_env(**kwargs: Any) -> PettingZooView:
+        return to_pettingzoo(name, continuous_actions=continuous, **kwargs)
+
+    def env(**kwargs: Any) -> Any:
+        return parallel_to_aec(parallel_env(**kwargs))
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        parallel_seed_test(parallel_env)  # two unseeded views, reset(seed=42): the same episode to the bit
+        max_cycles_test(types.SimpleNamespace(parallel_env=parallel_env, env=env))
+        state_test(env(), parallel_env(), num_cycles=30)  # past the 25 steps of an episode
 
 
 @pytest.mark.parametrize("name", ENGINE_NAMES)
@@ -63,6 +87,7 @@ SEEDS = range(0, 3000, 15)  # 200 seeds per scenario, spread over and beyond the
 def test_state_follows_mpe2(name: str) -> None:
     """state() and state_space as mpe2's SimpleEnv defines them, over whole episodes under the same actions."""
     view, reference = to_pettingzoo(name, continuous_actions=True), mpe2_env(name)
+    assert view.metadata == reference.unwrapped.metadata  # its name too, by which PettingZoo's tests know mpe2's envs
     space, expected_space = view.state_space, reference.state_space
     assert (space.shape, space.dtype) == (expected_space.shape, expected_space.dtype)
     np.testing.assert_array_equal(space.low, expected_space.low)
@@ -216,3 +241,15 @@ def test_seed_i_is_configuration_i(name: str) -> None:
         np.testing.assert_array_equal(state.agent_pos[..., 0].numpy(), configs.agent_pos[i])
         np.testing.assert_array_equal(state.landmark_pos[..., 0].numpy(), configs.landmark_pos[i])
         assert (int(state.goal[0]), int(state.key[0])) == (configs.goal[i], configs.key[i])
+
+
+def test_the_readme_runs_an_mpe2_discrete_loop_unchanged_on_the_view() -> None:
+    """The README's block that builds mpe2's simple_tag_v3 and the view with the same call, run as it stands."""
+    readme = (Path(__file__).parents[1] / "README.md").read_text()
+    (block,) = [block for block in re.findall(r"```python\n(.*?)```", readme, re.S)
+                if "simple_tag_v3.parallel_env(" in block]
+    namespace: dict[str, Any] = {}
+    exec(compile(block, "README.md", "exec"), namespace)
+    theirs, ours = namespace["returns"]
+    assert namespace["ours"].action_space("agent_0") == namespace["theirs"].action_space("agent_0")
+    assert ours == pytest.approx(theirs, abs=1e-6)  # rewards are float64 on both sides, 1e-11 apart per step

@@ -48,8 +48,10 @@ class PettingZooView(ParallelEnv):
         self.max_cycles = env.max_cycles
         self.continuous_actions = env.continuous_actions
         self.dynamic_rescaling = dynamic_rescaling  # mpe2's: drawn sizes follow the camera's zoom
+        # mpe2's metadata, its name too: PettingZoo's state_test knows mpe2's envs by it (their state spaces are
+        # unbounded, as the view's)
         self.metadata = {"render_modes": list(RENDER_MODES), "is_parallelizable": True, "render_fps": 10,
-                         "name": f"arena-{env.name}"}
+                         "name": env.spec.mpe2_id}
         self.possible_agents = list(env.agents)
         self.agents: list[str] = []
         self.render_mode = render_mode
