@@ -149,11 +149,18 @@ def test_a_discrete_victim_is_disrupted_and_stays_discrete(imported, tmp_path) -
 
 
 def test_acting_discretely_makes_another_team(files, imported, tmp_path) -> None:
-    """The same weights acting on Box actions are another team: another identity in caches and tables."""
+    """The same weights acting on Box actions are another team: another identity in caches and tables. Exported
+    again, each model says it is a Discrete(5) policy."""
+    from agents.onnx_export import export_onnx
+
     continuous = import_onnx(SCENARIO, files, "discrete-mlp", tmp_path / "continuous")
     assert continuous.meta["weights_sha256"] == imported[0].meta["weights_sha256"]
     assert continuous.sha256 == continuous.meta["weights_sha256"] != imported[0].sha256
     assert not team_policy(continuous, "all").discrete_agents
+    export_onnx(imported[0].path, tmp_path / "out")
+    layout = json.loads((tmp_path / "out" / "layout.json").read_text())
+    assert layout["weights_sha256"] == imported[0].meta["weights_sha256"]
+    assert [(entry["action"], entry["acting"][:6]) for entry in layout["agents"]] == [("Discrete(5)", "argmax")] * 2
 
 
 def one_line(error: pytest.ExceptionInfo[Exception]) -> str:

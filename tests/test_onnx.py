@@ -212,13 +212,21 @@ def test_the_round_trip_from_the_command_line_ends_in_a_report(outside, tmp_path
     done = runner.invoke(app, ["import", "onnx", "--env", "keep-away", "--algo", "outside-mlp", "--out",
                                str(tmp_path / "imported"), *(f"--agent={a}={p}" for a, p in files.items())])
     assert done.exit_code == 0 and "stacked weights" in done.stdout, done.output
+    # the same models as a team trained on mpe2's discrete default (tests/test_discrete_teams.py checks its play)
+    done = runner.invoke(app, ["import", "onnx", "--env", "keep-away", "--algo", "outside-discrete", "--actions",
+                               "discrete", "--out", str(tmp_path / "discrete"),
+                               *(f"--agent={a}={p}" for a, p in files.items())])
+    assert done.exit_code == 0, done.output
     done = runner.invoke(app, ["crossplay", "--envs", "keep-away", "--population", str(tmp_path / "imported"),
-                               "--population", str(ZOO_KEEP_AWAY), "--configs", "20", "--jobs", "1", "--cache",
-                               str(tmp_path / "cache"), "--out", str(tmp_path / "xp")])
+                               "--population", str(tmp_path / "discrete"), "--population", str(ZOO_KEEP_AWAY),
+                               "--configs", "20", "--jobs", "1", "--cache", str(tmp_path / "cache"), "--out",
+                               str(tmp_path / "xp")])
     assert done.exit_code == 0, done.output
     matrix = (tmp_path / "xp" / "matrix.csv").read_text()
-    assert matrix.count("outside-mlp") == 4 and "maddpg" in matrix  # both sides of the imported team
-    assert "outside-mlp" in (tmp_path / "xp" / "report" / "REPORT.md").read_text()
+    # both sides of each imported team, against the three adversaries or normal teams
+    assert matrix.count("outside-mlp") == matrix.count("outside-discrete") == 6 and "maddpg" in matrix
+    report = (tmp_path / "xp" / "report" / "REPORT.md").read_text()
+    assert "outside-mlp" in report and "outside-discrete" in report
     bad = runner.invoke(app, ["import", "onnx", "--env", "keep-away", "--algo", "x", "--out", str(tmp_path / "bad"),
                               f"--agent=normal={files['adversary_0']}", f"--agent=adversary={files['adversary_0']}"])
     lines = [line for line in bad.stderr.splitlines() if line.strip()]
