@@ -29,8 +29,10 @@ SPEC = get(SCENARIO)
 ZOO_KEEP_AWAY = ZOO_DIR / SCENARIO / "maddpg" / "seed-0"
 COUNT = 64
 DISCRETE = ImportSettings(actions="discrete")
-# float32 returns of magnitude up to ~50 after 25 steps: room for a few float32 ulps of rounding between two
-# layouts of the same arithmetic; one action changed moves a return by over 1e-3
+# float32 returns of magnitude up to ~50 after 25 steps. The written-out cell below does the evaluator's arithmetic
+# on its layout, and was equal to it to the bit on all 2500 configurations (weights and onnxruntime); 1e-5 leaves
+# room for a few float32 ulps should a kernel round another layout otherwise; each mistake planted in the sampling
+# or the mapping (the noise ignored, another agent's noise, the softmax played instead) moved returns beyond it
 ATOL = 1e-5
 
 
