@@ -77,7 +77,8 @@ def test_disrupt_trains_against_frozen_teams_and_writes_curves(zoo, tmp_path) ->
     assert [d.name for d in disruptors] == ["seed-0", "seed-1"]
     # a victim given as a path; the disruptor checkpoints are themselves loadable populations
     by_path = in_process("disrupt", "--victim", str(zoo / "keep-away-maddpg"), "--seeds", "0", "--out",
-                         str(tmp_path / "by-path"), "--cache", str(tmp_path / "cache"), *TINY_DISRUPT)
+                         str(tmp_path / "by-path"), "--cache", str(tmp_path / "cache"), *TINY_DISRUPT,
+                         "--episodes", "100")
     assert by_path.returncode == 0, by_path.stderr
     assert set(pd.read_csv(tmp_path / "by-path" / "curves.csv").victim_algo) == {"maddpg"}
     crossed = in_process("crossplay", "--envs", "keep-away", "--population", str(disruptors[0]), "--configs",
