@@ -52,7 +52,8 @@ def print_scenarios() -> None:
     from arena.scenarios import NAMES, SCENARIOS
 
     rows = [[name if i == 0 else "", spec.mpe2_id if i == 0 else "", agent, spec.role(agent), str(spec.obs_dims[i]),
-             str(spec.act_dim)] for name in NAMES for spec in [SCENARIOS[name]] for i, agent in enumerate(spec.agents)]
+             str(spec.act_dims[i])]
+            for name in NAMES for spec in [SCENARIOS[name]] for i, agent in enumerate(spec.agents)]
     print_table("Scenarios (mpe2 1.1, continuous actions, 25 steps)", rows,
                 ["scenario", "mpe2 id", "agent", "role", "obs", "act"])
 

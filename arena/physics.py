@@ -26,6 +26,7 @@ DAMPING = 0.25
 CONTACT_FORCE = 1e2
 CONTACT_MARGIN = 1e-3
 DEFAULT_ACCEL = 5.0  # mpe2 `_set_action` sensitivity when an agent's accel is unset
+MOVES = 5  # a movement action's entries or choices: still, -x, +x, -y, +y (mpe2's dim_p * 2 + 1)
 
 
 @dataclass(frozen=True)
@@ -36,7 +37,7 @@ class Bodies:
     landmark_size: tuple[float, ...]
     agent_collide: tuple[bool, ...]
     landmark_collide: tuple[bool, ...]
-    movable: bool  # all agents move (tag, push, deception) or none does (crypto)
+    movable: tuple[bool, ...]  # per agent; one that does not move (crypto, the speaker) is never pushed either
     accel: tuple[float, ...] = ()  # per agent; () means DEFAULT_ACCEL for all
     max_speed: tuple[float | None, ...] = ()  # per agent; () means no limit for any
 
@@ -68,27 +69,30 @@ class Physics:
 
     def __init__(self, bodies: Bodies, profile: Profile, dtype: torch.dtype, device: torch.device,
                  blocks: int = 1, dynamics: Dynamics | None = None) -> None:
-        self.movable = bodies.movable
+        self.movable = any(bodies.movable)
         self.blocks = blocks  # worlds in this many equal blocks, each computed as a batch of its own would be
         self.position_first = profile.position_first
         self.action_sign = profile.action_sign
         num_agents = len(bodies.agent_size)
         sizes = bodies.agent_size + bodies.landmark_size
         collide = bodies.agent_collide + bodies.landmark_collide
-        # mpe2 visits each unordered pair once; one matters when both collide and one is an agent
+        moves = bodies.movable + (False,) * len(bodies.landmark_size)  # no landmark moves
+        # mpe2 visits each unordered pair once; one matters when both collide and one of them moves
         pairs = [(a, b) for a, b in itertools.combinations(range(len(sizes)), 2)
-                 if collide[a] and collide[b] and a < num_agents]
+                 if collide[a] and collide[b] and (moves[a] or moves[b])]
         self.has_contacts = bool(pairs)
         if pairs:
             first, second = zip(*pairs, strict=True)
             self.pair_first = torch.tensor(first, device=device)
             self.pair_second = torch.tensor(second, device=device)
             self.pair_min_dist = torch.tensor([[sizes[a] + sizes[b]] for a, b in pairs], dtype=dtype, device=device)
-            # incidence[n, p] = +1 / -1 when agent n is the first / second entity of pair p (mpe2: +f on a, -f on b)
+            # incidence[n, p] = +1 / -1 when agent n is the first / second entity of pair p and moves (mpe2: +f on
+            # a, -f on b, each only if it is movable)
             incidence = torch.zeros(num_agents, len(pairs), dtype=dtype)
             for p, (a, b) in enumerate(pairs):
-                incidence[a, p] = 1.0
-                if b < num_agents:
+                if moves[a]:
+                    incidence[a, p] = 1.0
+                if moves[b]:
                     incidence[b, p] = -1.0
             self.incidence = incidence.to(device)
         accel = bodies.accel or (DEFAULT_ACCEL,) * num_agents
@@ -111,7 +115,8 @@ class Physics:
             self.damping = DAMPING * factors(dynamics.damping)
 
     def movement(self, actions: Tensor) -> Tensor:
-        """Movement force u (N, 2, B) from Box(0, 1, (5,)) actions (N, 5, B): [a2 - a1, a4 - a3] * accel."""
+        """Movement force u (N, 2, B) from world actions (N, width, B) whose first 5 entries are the movement
+        (zeros for an agent that does not move): [a2 - a1, a4 - a3] * accel."""
         u = actions[:, 2:5:2] - actions[:, 1:4:2]
         if self.action_sign < 0:
             u = -u
@@ -135,7 +140,9 @@ class Physics:
 
     def step(self, agent_pos: Tensor, agent_vel: Tensor, landmark_pos: Tensor,
              actions: Tensor) -> tuple[Tensor, Tensor]:
-        """Advance positions and velocities by one dt under the movement actions (N, 5, B)."""
+        """Advance positions and velocities by one dt under the world actions (N, width, B). An agent that does not
+        move has no movement and no contact force, so from rest it stays where it is: p + 0 dt and 0 (1 - damping)
+        + 0 dt are exact."""
         if not self.movable:
             return agent_pos, agent_vel
         force = self.movement(actions)

@@ -16,7 +16,8 @@ EnvLogger.warn_action_out_of_bound = staticmethod(lambda *args, **kwargs: None)
 def rollout(env, configs: ConfigSet, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
     """Run each configuration for actions.shape[1] steps in an mpe2 ParallelEnv, never re-synchronising.
 
-    actions: (N, T, agents, act_dim) float64, or (N, T, agents) int64 for discrete actions. Returns the float64
+    actions: (N, T, agents, width) float64, of which each agent takes its Box's first entries, or (N, T, agents) int64
+    for discrete actions. Returns the float64
     observations each agent's scenario computes ((N, T + 1) arrays per agent, as a list in agent order), the
     rewards (N, T, agents) and the float32 observations mpe2 returns, stacked like the float64 ones.
     """
@@ -25,6 +26,8 @@ def rollout(env, configs: ConfigSet, actions: np.ndarray) -> tuple[np.ndarray, n
     raw = [np.zeros((n, steps + 1, env.observation_space(a).shape[0])) for a in agents]
     public = [np.zeros((n, steps + 1, env.observation_space(a).shape[0]), np.float32) for a in agents]
     rewards = np.zeros((n, steps, len(agents)))
+    # each agent's Box takes the first entries of the widest one's; a Discrete action is a scalar
+    parts = [(slice(env.action_space(a).shape[0]),) if actions.ndim == 4 else () for a in agents]
     world = env.unwrapped.world
     scenario = env.unwrapped.scenario
     for i in range(n):
@@ -33,7 +36,7 @@ def rollout(env, configs: ConfigSet, actions: np.ndarray) -> tuple[np.ndarray, n
             public[k][i, 0] = obs[agent]
             raw[k][i, 0] = scenario.observation(world.agents[k], world)
         for t in range(steps):
-            obs, reward, *_ = env.step({agent: actions[i, t, k] for k, agent in enumerate(agents)})
+            obs, reward, *_ = env.step({agent: actions[(i, t, k, *parts[k])] for k, agent in enumerate(agents)})
             for k, agent in enumerate(agents):
                 public[k][i, t + 1] = obs[agent]
                 raw[k][i, t + 1] = scenario.observation(world.agents[k], world)
@@ -43,15 +46,18 @@ def rollout(env, configs: ConfigSet, actions: np.ndarray) -> tuple[np.ndarray, n
 
 def engine_rollout(env, configs: ConfigSet, actions: np.ndarray) -> tuple[list[np.ndarray], np.ndarray]:
     """The same rollout on a BatchedEnv holding len(configs) worlds: observations per agent (N, T + 1, dim)
-    and rewards (N, T, agents), as numpy float64."""
+    and rewards (N, T, agents), as numpy float64. Box actions go as a dict, each agent's first act_dims entries."""
     import torch
 
     obs = env.reset(configs)
     observations = [[obs[agent].double().numpy()] for agent in env.agents]
     rewards = []
-    dtype = env.dtype if env.continuous_actions else torch.int64
     for t in range(actions.shape[1]):
-        step = env.step(torch.as_tensor(actions[:, t], dtype=dtype))
+        if env.continuous_actions:
+            step = env.step({agent: torch.as_tensor(actions[:, t, k, :env.act_dims[agent]], dtype=env.dtype)
+                             for k, agent in enumerate(env.agents)})
+        else:
+            step = env.step(torch.as_tensor(actions[:, t], dtype=torch.int64))
         for k, agent in enumerate(env.agents):
             observations[k].append(step.obs[agent].double().numpy())
         rewards.append(np.stack([step.rewards[agent].double().numpy() for agent in env.agents], -1))
@@ -59,7 +65,8 @@ def engine_rollout(env, configs: ConfigSet, actions: np.ndarray) -> tuple[list[n
 
 
 def make_actions(kind: str, n: int, steps: int, agents: int, act_dim: int, seed: int = 0) -> np.ndarray:
-    """(n, steps, agents, act_dim) float64 actions of one kind.
+    """(n, steps, agents, act_dim) float64 actions of one kind (act_dim: the widest agent's; the others take their
+    first entries).
 
     zeros / ones: the two extremes of Box(0, 1) (no movement; silent vs full messages in crypto);
     corners: random vertices of the box, i.e. full thrust in random directions and random binary messages;

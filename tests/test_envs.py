@@ -42,6 +42,18 @@ def test_cooperative_scenarios_are_all_normal_team() -> None:
     assert make("cooperative-navigation", 2).agents == list(mpe2_env("cooperative-navigation").possible_agents)
 
 
+@pytest.mark.parametrize("continuous", [True, False])
+@pytest.mark.parametrize("name", ENGINE_NAMES)
+def test_action_spaces_are_mpe2s(name: str, continuous: bool) -> None:
+    """Each agent's own space, as mpe2 builds it from whether the agent moves and speaks."""
+    reference = mpe2_env(name, continuous_actions=continuous)
+    env = make(name, 2, continuous_actions=continuous)
+    for agent in env.agents:
+        space = reference.action_space(agent)
+        assert (env.act_dims[agent] if continuous else env.action_counts[agent]) == (
+            space.shape[0] if continuous else space.n), agent
+
+
 def test_names_and_aliases() -> None:
     for alias in ("simple_crypto", "simple_crypto_v3", "covert-communication", "covert_communication"):
         assert canonical_name(alias) == "covert-communication"

@@ -23,7 +23,7 @@ KINDS = ("zeros", "ones", "corners", "uniform", "out-of-box")
 def test_rollout_matches_mpe2(name: str, kind: str) -> None:
     spec = get(name)
     configs = load(name)[:NUM_CONFIGS]
-    actions = make_actions(kind, NUM_CONFIGS, STEPS, spec.num_agents, spec.act_dim, seed=ENGINE_NAMES.index(name))
+    actions = make_actions(kind, NUM_CONFIGS, STEPS, spec.num_agents, max(spec.act_dims), seed=ENGINE_NAMES.index(name))
     ref_obs, ref_rewards, ref_public = rollout(mpe2_env(name), configs, actions)
     env = make(name, NUM_CONFIGS, dtype=torch.float64)
     obs, rewards = engine_rollout(env, configs, actions)
@@ -63,7 +63,7 @@ def test_rollouts_are_not_trivial() -> None:
 def test_float32_tracks_float64(name: str) -> None:
     spec = get(name)
     configs = load(name)[:NUM_CONFIGS]
-    actions = make_actions("uniform", NUM_CONFIGS, STEPS, spec.num_agents, spec.act_dim)
+    actions = make_actions("uniform", NUM_CONFIGS, STEPS, spec.num_agents, max(spec.act_dims))
     obs64, rewards64 = engine_rollout(make(name, NUM_CONFIGS, dtype=torch.float64), configs, actions)
     obs32, rewards32 = engine_rollout(make(name, NUM_CONFIGS, dtype=torch.float32), configs, actions)
     # float32 rounding over 25 steps, which another CPU's kernels change: measured up to 2.1e-5 (predator-prey),
@@ -78,7 +78,7 @@ def test_compiled_step_equals_eager(name: str) -> None:
     spec = get(name)
     n = 64
     configs = load(name)[:n]
-    actions = make_actions("corners", n, STEPS, spec.num_agents, spec.act_dim)
+    actions = make_actions("corners", n, STEPS, spec.num_agents, max(spec.act_dims))
     eager_obs, eager_rewards = engine_rollout(make(name, n, dtype=torch.float64), configs, actions)
     compiled_obs, compiled_rewards = engine_rollout(make(name, n, dtype=torch.float64, compile=True), configs,
                                                     actions)

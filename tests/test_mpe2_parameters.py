@@ -33,9 +33,9 @@ SETTINGS = [
 ]
 
 
-def discrete_actions(n: int, steps: int, agents: int, count: int, seed: int) -> np.ndarray:
-    """(n, steps, agents) int64, uniform over Discrete(count)."""
-    return np.random.default_rng(seed).integers(0, count, (n, steps, agents))
+def discrete_actions(n: int, steps: int, counts: tuple[int, ...], seed: int) -> np.ndarray:
+    """(n, steps, agents) int64, each agent's uniform over its Discrete(count)."""
+    return np.random.default_rng(seed).integers(0, counts, (n, steps, len(counts)))
 
 
 def assert_rollouts_match(reference: Any, env: Any, configs: Any, actions: np.ndarray, what: str) -> float:
@@ -56,7 +56,7 @@ def assert_rollouts_match(reference: Any, env: Any, configs: Any, actions: np.nd
 def test_discrete_rollout_matches_mpe2(name: str) -> None:
     spec = get(name)
     configs = load(name)[:NUM_CONFIGS]
-    actions = discrete_actions(NUM_CONFIGS, STEPS, spec.num_agents, spec.act_dim, seed=ENGINE_NAMES.index(name))
+    actions = discrete_actions(NUM_CONFIGS, STEPS, spec.action_counts, seed=ENGINE_NAMES.index(name))
     env = make(name, NUM_CONFIGS, dtype=torch.float64, continuous_actions=False)
     assert_rollouts_match(mpe2_env(name, continuous_actions=False), env, configs, actions, f"{name} discrete")
 
@@ -73,9 +73,9 @@ def test_sized_rollout_matches_mpe2(name: str, parameters: dict[str, Any], conti
     assert env.obs_dims == {agent: reference.observation_space(agent).shape[0] for agent in env.agents}
     spec = env.spec
     if continuous:
-        actions = make_actions("corners", n, STEPS, spec.num_agents, spec.act_dim, seed=1)
+        actions = make_actions("corners", n, STEPS, spec.num_agents, max(spec.act_dims), seed=1)
     else:
-        actions = discrete_actions(n, STEPS, spec.num_agents, spec.act_dim, seed=1)
+        actions = discrete_actions(n, STEPS, spec.action_counts, seed=1)
     assert_rollouts_match(reference, env, configs, actions, f"{name} {parameters}")
     _, rewards = engine_rollout(env, configs, actions)
     if name == "predator-prey":  # every prey may be caught, by several predators at once

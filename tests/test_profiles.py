@@ -24,7 +24,9 @@ from arena.scenarios import NAMES, get
 from tests.mpe2_rollout import engine_rollout, make_actions, rollout
 
 NUM_CONFIGS = 200
-MOVING = [name for name in NAMES if get(name).bodies.movable]
+# the paper's four and the cooperative scenarios whose 2018 world the profile reproduces
+PROFILED = [*NAMES, "simple"]
+MOVING = [name for name in PROFILED if any(get(name).bodies.movable)]
 
 
 def integrate_2018(world: core.World, p_force: list) -> None:
@@ -63,7 +65,7 @@ def compare(name: str, profile, kind: str, n: int = NUM_CONFIGS) -> tuple[float,
     """Largest observation and reward differences between the engine and the patched mpe2 over n rollouts."""
     spec = get(name)
     configs = load(name)[:n]
-    actions = make_actions(kind, n, 25, spec.num_agents, spec.act_dim, seed=7)
+    actions = make_actions(kind, n, 25, spec.num_agents, max(spec.act_dims), seed=7)
     ref_obs, ref_rewards, _ = rollout(mpe2_env(name), configs, actions)
     obs, rewards = engine_rollout(make(name, n, profile=profile, dtype=torch.float64), configs, actions)
     obs_error = max(np.abs(a - b).max() for a, b in zip(obs, ref_obs, strict=True))
@@ -71,7 +73,7 @@ def compare(name: str, profile, kind: str, n: int = NUM_CONFIGS) -> tuple[float,
 
 
 @pytest.mark.parametrize("kind", ["uniform", "out-of-box"])
-@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("name", PROFILED)
 def test_mpe_2018_profile_matches_the_2018_world(mpe_2018: None, name: str, kind: str) -> None:
     obs_error, reward_error = compare(name, "mpe-2018", kind)
     assert obs_error < 1e-6 and reward_error < 1e-6
@@ -81,7 +83,7 @@ def test_mpe_2018_profile_matches_the_2018_world(mpe_2018: None, name: str, kind
     ("position_first", MOVING, "uniform"),
     ("action_sign", MOVING, "uniform"),
     ("squared_deception_adversary", ["physical-deception"], "uniform"),
-    ("clip_actions", NAMES, "out-of-box"),
+    ("clip_actions", PROFILED, "out-of-box"),
 ])
 def test_each_2018_difference_matters(mpe_2018: None, field: str, names: list[str], kind: str) -> None:
     """Undo one difference and the 2018 world is no longer reproduced."""

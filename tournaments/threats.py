@@ -190,7 +190,7 @@ def make_threat(name: str, strength: float, side: str = "normal", **params: Any)
 
 
 def require_moving(threat: Threat, spec: ScenarioSpec) -> None:
-    if not spec.bodies.movable:
+    if not any(spec.bodies.movable):
         raise ThreatError(f"{threat.name} does not apply to {spec.name}: its agents do not move (they only speak)")
 
 

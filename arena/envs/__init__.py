@@ -6,8 +6,10 @@
 
 Semantics are mpe2 1.1.x (profile ``mpe2``) or the 2018 MPE (profile ``mpe-2018``), with mpe2's constructor
 parameters: ``max_cycles`` (25), ``continuous_actions`` (here True, the paper's; False takes Discrete actions,
-integer tensors of shape (B,), which mpe2 maps to the one-hot Box action) and the scenario's size parameters
-(``num_good``, ``num_adversaries``, ``num_obstacles`` in predator-prey, ``N`` in physical deception). Episodes
+integer tensors of shape (B,), which mpe2 maps to one-hot movements and messages) and the scenario's parameters
+(``num_good``, ``num_adversaries``, ``num_obstacles`` in predator-prey, ``N`` in physical deception, ...). Each agent
+has its own action space, mpe2's (`act_dims`, `action_counts`): 5 movement entries if it moves, then its message
+if it speaks; Discrete(moves x messages). Episodes
 all last `max_cycles` steps and end by truncation, so the whole batch resets together; stepping an ended batch
 is an error.
 """
@@ -21,7 +23,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from arena.physics import Dynamics, Physics
+from arena.physics import MOVES, Dynamics, Physics
 from arena.profiles import Profile, get_profile
 from arena.scenarios import RULES, ScenarioSpec, WorldState, canonical_name, parameters, spec_with
 
@@ -45,8 +47,12 @@ class Step(NamedTuple):
 class BatchedEnv:
     """`num_envs` worlds of one scenario.
 
-    The API is batch-first: observations (B, obs_dim), rewards (B,) and actions (B, act_dim) per agent. The state
-    (`env.state`, a `WorldState`) is stored entity-major and batch-last, (N, 2, B), which is what vectorises.
+    The API is batch-first: observations (B, obs_dim), rewards (B,) and actions (B, act_dims[agent]) per agent. The
+    state (`env.state`, a `WorldState`) is stored entity-major and batch-last, (N, 2, B), which is what vectorises.
+    Every agent's action, continuous or discrete, is laid out as its row of one world action (N, width, B): the 5
+    movement entries where any agent moves, then the dim_c message entries. An agent's Box fills one contiguous
+    slice of its row and the rest stays 0, which mpe2 reads as no force (an agent that does not move) and a zero
+    message (a silent one).
     """
 
     def __init__(self, scenario: str, num_envs: int, profile: str | Profile = "mpe2",
@@ -73,9 +79,7 @@ class BatchedEnv:
         self.max_cycles = max_cycles
         self.rules = RULES[self.spec.name](self.spec, self.profile, dtype, self.device)
         self.continuous_actions = continuous_actions
-        # discrete action k of every agent is row k: the Box action mpe2's _set_action makes of it
-        moves = MOVES_2018 if self.spec.bodies.movable and self.profile.action_sign < 0 else range(self.spec.act_dim)
-        self.discrete_actions = torch.eye(self.spec.act_dim, dtype=dtype, device=self.device)[list(moves)]
+        self._lay_out_actions()
         self.physics = Physics(self.spec.bodies, self.profile, dtype, self.device, blocks=len(seeds),
                                dynamics=dynamics)
         # unseeded envs take their seed from torch's global generator, so torch.manual_seed makes them repeatable.
@@ -85,7 +89,8 @@ class BatchedEnv:
             s if s is not None else int(torch.randint(2**62, (1,)).item())) for s in seeds]
         self.agents: list[str] = list(self.spec.agents)
         self.obs_dims: dict[str, int] = dict(zip(self.agents, self.spec.obs_dims, strict=True))
-        self.act_dims: dict[str, int] = dict.fromkeys(self.agents, self.spec.act_dim)
+        self.act_dims: dict[str, int] = dict(zip(self.agents, self.spec.act_dims, strict=True))  # Box widths
+        self.action_counts: dict[str, int] = dict(zip(self.agents, self.spec.action_counts, strict=True))  # Discrete
         self.normal_team: list[str] = list(self.spec.normal_team)
         self.adversary_team: list[str] = list(self.spec.adversary_team)
         self.state: WorldState | None = None
@@ -97,6 +102,32 @@ class BatchedEnv:
             # every scenario, dtype, profile and batch size specialises the one `transition` function
             torch._dynamo.config.recompile_limit = max(torch._dynamo.config.recompile_limit, 64)
             self._transition = torch.compile(self.transition, fullgraph=True)
+
+    def _lay_out_actions(self) -> None:
+        """Where each agent's action goes in the world action: its Box's slice of the row, and a table whose row k
+        (agent, k) is the world action mpe2's _set_action makes of discrete action k (move k % 5, message k // 5 for
+        an agent that moves and speaks)."""
+        spec = self.spec
+        self.world_width = MOVES * any(spec.bodies.movable) + spec.dim_c
+        message = self.world_width - spec.dim_c  # the first message entry
+        self.action_slices = [slice(start, start + width) for start, width in
+                              zip((0 if moves else message for moves in spec.bodies.movable), spec.act_dims,
+                                  strict=True)]
+        # the 2018 world reads a Box movement with the opposite sign, so there move k is the one-hot of MOVES_2018[k]
+        moves_to = MOVES_2018 if self.profile.action_sign < 0 else range(MOVES)
+        table = torch.zeros(spec.num_agents, max(spec.action_counts), self.world_width, dtype=self.dtype)
+        for i, (moves, speaks, count) in enumerate(zip(spec.bodies.movable, spec.speaks, spec.action_counts,
+                                                       strict=True)):
+            for k in range(count):
+                if moves:
+                    table[i, k, moves_to[k % MOVES]] = 1.0
+                if speaks:
+                    table[i, k, message + (k // MOVES if moves else k)] = 1.0
+        self.discrete_actions = table.to(self.device)
+        self.agent_rows = torch.arange(spec.num_agents, device=self.device)[:, None]
+        self.highest_actions = torch.tensor(spec.action_counts, device=self.device)[:, None] - 1
+        # stacked Box actions (B, N, width) need one width, which fills every agent's whole row
+        self.stackable = set(spec.act_dims) == {self.world_width}
 
     @property
     def generator(self) -> torch.Generator:
@@ -200,7 +231,7 @@ class BatchedEnv:
             agent = self.agents[int((~valid).nonzero()[0])]
             if self.continuous_actions:
                 raise ValueError(f"action of {agent} contains NaN or infinity")
-            raise ValueError(f"action of {agent} is outside Discrete({self.spec.act_dim})")
+            raise ValueError(f"action of {agent} is outside Discrete({self.action_counts[agent]})")
         self.state = state
         self.t += 1
         terminated = torch.zeros(self.num_envs, dtype=torch.bool, device=self.device)
@@ -210,17 +241,17 @@ class BatchedEnv:
 
     def transition(self, state: WorldState,
                    actions: Tensor) -> tuple[WorldState, tuple[Tensor, ...], Tensor, Tensor]:
-        """The pure step: (state, actions (N, act_dim, B), or discrete (N, B)) -> (next state, observations
-        (B, obs_dim) per agent, rewards (N, B), whether each agent's actions were all finite, or all in the discrete
+        """The pure step: (state, world actions (N, width, B), or discrete (N, B)) -> (next state, observations
+        (B, obs_dim) per agent, rewards (N, B), whether each agent's actions were all finite, or all in its discrete
         range (N,)). `compile=True` compiles this."""
         if self.continuous_actions:
             valid = torch.isfinite(actions).flatten(1).all(1)
             if self.profile.clip_actions:  # mpe2's ClipOutOfBoundsWrapper
                 actions = actions.clamp(0.0, 1.0)
-        else:  # mpe2's AssertOutOfBoundsWrapper refuses what Discrete(act_dim) does not contain
-            count = self.spec.act_dim
-            valid = ((actions >= 0) & (actions < count)).all(1)
-            actions = self.discrete_actions[actions.clamp(0, count - 1)].permute(0, 2, 1)
+        else:  # mpe2's AssertOutOfBoundsWrapper refuses what an agent's Discrete(n) does not contain
+            valid = ((actions >= 0) & (actions <= self.highest_actions)).all(1)
+            picked = actions.clamp(min=0).minimum(self.highest_actions)
+            actions = self.discrete_actions[self.agent_rows, picked].permute(0, 2, 1)
         agent_pos, agent_vel = self.physics.step(state.agent_pos, state.agent_vel, state.landmark_pos, actions)
         comm = actions[:, -self.spec.dim_c:].contiguous() if self.spec.dim_c else state.comm
         state = state._replace(agent_pos=agent_pos, agent_vel=agent_vel, comm=comm)
@@ -231,11 +262,15 @@ class BatchedEnv:
         return tuple(obs.T.contiguous() for obs in self.rules.observe(state))
 
     def entity_major_actions(self, actions: dict[str, Tensor] | Tensor) -> Tensor:
-        """Check actions' agents, shapes, dtype and device (ValueError naming the agent) and lay them out as
-        (N, act_dim, B), or discrete ones as (N, B) int64. Non-finite or out-of-range values are caught by `step`."""
-        width = (self.spec.act_dim,) if self.continuous_actions else ()
-        shape = (self.num_envs, *width)
+        """Check actions' agents, shapes, dtype and device (ValueError naming the agent) and lay them out as the
+        world action (N, width, B), or discrete ones as (N, B) int64. Non-finite or out-of-range values are caught by
+        `step`."""
+        continuous = self.continuous_actions
         if isinstance(actions, Tensor):
+            if continuous and not self.stackable:
+                raise ValueError(f"{self.name}'s agents act with different widths {self.act_dims}: pass a dict "
+                                 "agent -> (num_envs, width) instead of stacked actions")
+            width = (self.world_width,) if continuous else ()
             expected = (self.num_envs, self.spec.num_agents, *width)
             if tuple(actions.shape) != expected:
                 layout = "(num_envs, agents, act_dim)" if width else "(num_envs, agents)"
@@ -252,14 +287,21 @@ class BatchedEnv:
                 action = actions[agent]
                 if not isinstance(action, Tensor):
                     raise ValueError(f"action of {agent} must be a torch.Tensor, got {type(action).__name__}")
+                shape = (self.num_envs, self.act_dims[agent]) if continuous else (self.num_envs,)
                 if tuple(action.shape) != shape:
                     raise ValueError(f"action of {agent} has shape {tuple(action.shape)}, expected {shape}")
                 self._check_tensor(f"action of {agent}", action)
-            laid_out = torch.stack([actions[agent].T if width else actions[agent] for agent in self.agents])
+            if continuous:
+                laid_out = torch.zeros((self.spec.num_agents, self.world_width, self.num_envs), dtype=self.dtype,
+                                       device=self.device)
+                for row, part, agent in zip(laid_out, self.action_slices, self.agents, strict=True):
+                    row[part] = actions[agent].T
+            else:
+                laid_out = torch.stack([actions[agent] for agent in self.agents])
         else:
             raise TypeError(f"actions must be a dict agent -> tensor or a stacked tensor, got "
                             f"{type(actions).__name__}")
-        return laid_out if width else laid_out.long()
+        return laid_out if continuous else laid_out.long()
 
     def _check_tensor(self, what: str, action: Tensor) -> None:
         if self.continuous_actions and action.dtype != self.dtype:

@@ -94,10 +94,10 @@ class PettingZooView(ParallelEnv):
 
     @functools.cache  # noqa: B019
     def action_space(self, agent: str) -> spaces.Box | spaces.Discrete:
-        """mpe2's: Box(0, 1, (act_dim,)) float32, or Discrete(act_dim) without continuous actions."""
+        """mpe2's: Box(0, 1, (width,)) float32, or Discrete(n) without continuous actions."""
         if self.continuous_actions:
             return spaces.Box(0.0, 1.0, (self.env.act_dims[agent],), dtype=np.float32)
-        return spaces.Discrete(self.env.act_dims[agent])
+        return spaces.Discrete(self.env.action_counts[agent])
 
     def reset(self, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[dict, dict]:
         """mpe2's world for `seed`; without one, the next draw of the view's stream (options={"configs": c}
@@ -136,7 +136,7 @@ class PettingZooView(ParallelEnv):
             return np.asarray(action, dtype=np.float64)
         index = np.asarray(action)
         if index.shape != () or not np.issubdtype(index.dtype, np.integer):  # a float would truncate silently
-            raise ValueError(f"action of {agent} must be an integer of Discrete({self.env.act_dims[agent]}), "
+            raise ValueError(f"action of {agent} must be an integer of Discrete({self.env.action_counts[agent]}), "
                              f"got {action!r}")
         return index.astype(np.int64)
 

@@ -7,7 +7,14 @@ import dataclasses
 from collections.abc import Mapping
 
 from arena.errors import SettingsError
-from arena.scenarios import cooperative_navigation, covert_communication, keep_away, physical_deception, predator_prey
+from arena.scenarios import (
+    cooperative_navigation,
+    covert_communication,
+    keep_away,
+    physical_deception,
+    predator_prey,
+    simple,
+)
 from arena.scenarios.base import Rules, ScenarioSpec, WorldState
 
 RULES: dict[str, type[Rules]] = {
@@ -18,6 +25,7 @@ RULES: dict[str, type[Rules]] = {
         physical_deception.PhysicalDeceptionRules,
         predator_prey.PredatorPreyRules,
         cooperative_navigation.CooperativeNavigationRules,
+        simple.SimpleRules,
     )
 }
 ENGINE_NAMES: tuple[str, ...] = tuple(RULES)  # every scenario the engine runs

@@ -10,7 +10,7 @@ from typing import ClassVar, NamedTuple
 import torch
 from torch import Tensor
 
-from arena.physics import Bodies
+from arena.physics import MOVES, Bodies
 from arena.profiles import Profile
 
 
@@ -23,9 +23,11 @@ class WorldState(NamedTuple):
     agent_pos: Tensor  # (N, 2, B)
     agent_vel: Tensor  # (N, 2, B)
     landmark_pos: Tensor  # (L, 2, B)
-    comm: Tensor  # (N, dim_c, B); dim_c is 0 where every agent is silent
-    goal: Tensor  # (B,) int64, index of the goal landmark
-    key: Tensor  # (B,) int64, index of the landmark whose colour is the crypto key
+    comm: Tensor  # (N, dim_c, B); dim_c is 0 where every agent is silent, and a silent agent's row is zeros
+    goal: Tensor  # (B,) int64, index of the goal landmark (simple_reference: the one agent_0 knows)
+    # (B,) int64, index of the landmark whose colour is the crypto key, or simple_reference's second goal (the one
+    # agent_1 knows): mpe2 draws either second, right after the goal
+    key: Tensor
 
 
 @dataclass(frozen=True)
@@ -39,12 +41,12 @@ class ScenarioSpec:
     normal_team: tuple[str, ...]  # the paper's "agents"
     adversary_team: tuple[str, ...]  # the paper's one adversary
     obs_dims: tuple[int, ...]  # per agent, in agent order
-    act_dim: int  # every agent of a scenario has the same Box(0, 1, (act_dim,))
     num_landmarks: int
     landmark_range: float  # landmarks spawn uniformly in [-r, r]^2 (agents in [-1, 1]^2)
     has_goal: bool  # a goal landmark is drawn first
     has_key: bool  # crypto: a key landmark is drawn second
     dim_c: int  # communication channel carried in the state (0: all silent)
+    speaks: tuple[bool, ...]  # per agent: whether it sends a message of dim_c (mpe2's `not agent.silent`)
     bodies: Bodies
     sizes: tuple[tuple[str, int], ...] = ()  # mpe2's size parameters where they differ from its defaults
     local_ratio: float | None = None  # mpe2's weight of an agent's own reward, where the scenario takes one
@@ -56,6 +58,27 @@ class ScenarioSpec:
     @property
     def num_agents(self) -> int:
         return len(self.agents)
+
+    @property
+    def act_dims(self) -> tuple[int, ...]:
+        """Each agent's Box(0, 1, (width,)), as mpe2 builds it: 5 movement entries if it moves, then its message."""
+        return tuple(MOVES * moves + self.dim_c * speaks
+                     for moves, speaks in zip(self.bodies.movable, self.speaks, strict=True))
+
+    @property
+    def action_counts(self) -> tuple[int, ...]:
+        """Each agent's Discrete(n), as mpe2 builds it: its 5 moves (1 if it does not move) times its dim_c messages
+        (1 if it is silent)."""
+        return tuple((MOVES if moves else 1) * (self.dim_c if speaks else 1)
+                     for moves, speaks in zip(self.bodies.movable, self.speaks, strict=True))
+
+    @property
+    def act_dim(self) -> int:
+        """The one action width of a scenario whose agents all share it (the learners' and tournaments' layout)."""
+        widths = set(self.act_dims)
+        if len(widths) != 1:
+            raise ValueError(f"{self.name}'s agents act with different widths {self.act_dims}; use spec.act_dims")
+        return widths.pop()
 
     def role(self, agent: str) -> str:
         return "normal" if agent in self.normal_team else "adversary"

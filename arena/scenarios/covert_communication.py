@@ -25,18 +25,18 @@ SPEC = ScenarioSpec(
     normal_team=("alice_0", "bob_0"),
     adversary_team=("eve_0",),
     obs_dims=(4, 8, 8),
-    act_dim=DIM_C,
     num_landmarks=2,
     landmark_range=1.0,
     has_goal=True,
     has_key=True,
     dim_c=DIM_C,
+    speaks=(True,) * 3,
     bodies=Bodies(
         agent_size=(0.05,) * 3,
         landmark_size=(0.05,) * 2,
         agent_collide=(False,) * 3,
         landmark_collide=(False,) * 2,
-        movable=False,
+        movable=(False,) * 3,
     ),
 )
 

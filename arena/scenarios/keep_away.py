@@ -23,18 +23,18 @@ SPEC = ScenarioSpec(
     normal_team=("agent_0",),
     adversary_team=("adversary_0",),
     obs_dims=(8, 19),
-    act_dim=5,
     num_landmarks=2,
     landmark_range=1.0,
     has_goal=True,
     has_key=False,
     dim_c=0,
+    speaks=(False, False),
     bodies=Bodies(
         agent_size=(0.05, 0.05),
         landmark_size=(0.05, 0.05),
         agent_collide=(True, True),
         landmark_collide=(False, False),
-        movable=True,
+        movable=(True, True),
     ),
 )
 
