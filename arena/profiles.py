@@ -2,8 +2,8 @@
 
 ``mpe2`` is the maintained MPE (Farama's mpe2 1.1.x, PettingZoo wrappers included); ``mpe-2018`` is OpenAI's
 2018 multi-agent particle environment that the M3DDPG paper ran on. They differ in exactly these places
-(openai/multiagent-particle-envs ``multiagent/core.py``, ``environment.py`` and ``scenarios/simple_adversary.py``
-against mpe2 1.1's ``_mpe_utils/core.py``, ``simple_env.py`` and ``simple_adversary.py``):
+(openai/multiagent-particle-envs ``multiagent/core.py``, ``environment.py`` and ``scenarios/`` against mpe2 1.1's
+``_mpe_utils/core.py``, ``simple_env.py`` and its scenarios):
 
 1. integration order: mpe2 moves positions with the *old* velocity, then updates the velocity; the 2018 world
    updates the velocity first and moves with the new one (semi-implicit Euler);
@@ -12,7 +12,13 @@ against mpe2 1.1's ``_mpe_utils/core.py``, ``simple_env.py`` and ``simple_advers
    squared distance in 2018;
 4. action clipping, which is not part of either world but of how actions reach it: mpe2's PettingZoo envs wrap
    the world in ``ClipOutOfBoundsWrapper`` (actions clipped to the Box [0, 1]); the 2018 environment passed
-   actions through unchanged. Policies that emit softmax vectors never notice the difference.
+   actions through unchanged. Policies that emit softmax vectors never notice the difference;
+5. shared rewards: in a world the 2018 scenario marks ``collaborative`` (speaker-listener) the 2018 environment
+   gives every agent the sum of all agents' rewards (its ``shared_reward``); mpe2 ignores the flag.
+
+Everything else in simple and simple_speaker_listener is the same in both. Cooperative navigation
+(simple_spread) is marked collaborative in 2018 too, and there each agent's own reward also counts its contact with
+itself; the engine does not reproduce that reward yet, so its mpe-2018 profile differs from mpe2 in 1 and 2 only.
 """
 
 from __future__ import annotations
@@ -31,6 +37,7 @@ class Profile:
     action_sign: float  # +1: u = a[2] - a[1] (mpe2); -1: u = a[1] - a[2] (2018)
     squared_deception_adversary: bool  # physical deception adversary reward: -d^2 (2018) instead of -d
     clip_actions: bool  # clip actions to [0, 1] as mpe2's ClipOutOfBoundsWrapper does
+    shared_collaborative_reward: bool  # every agent of a collaborative world gets the sum of all rewards (2018)
 
     def __str__(self) -> str:
         return self.name
@@ -38,9 +45,9 @@ class Profile:
 
 PROFILES: dict[str, Profile] = {
     "mpe2": Profile("mpe2", position_first=True, action_sign=1.0, squared_deception_adversary=False,
-                    clip_actions=True),
+                    clip_actions=True, shared_collaborative_reward=False),
     "mpe-2018": Profile("mpe-2018", position_first=False, action_sign=-1.0, squared_deception_adversary=True,
-                        clip_actions=False),
+                        clip_actions=False, shared_collaborative_reward=True),
 }
 
 

@@ -54,6 +54,35 @@ def test_action_spaces_are_mpe2s(name: str, continuous: bool) -> None:
             space.shape[0] if continuous else space.n), agent
 
 
+def test_agents_that_do_not_move_or_speak() -> None:
+    """Cooperative communication: the speaker (Box(3), Discrete(3)) never moves and the listener (Box(5),
+    Discrete(5)) stays silent, whatever their actions; stacked Box actions of two widths are refused."""
+    configs = load("cooperative-communication")[:8]
+    for continuous in (True, False):
+        env = make("cooperative-communication", 8, dtype=torch.float64, continuous_actions=continuous)
+        env.reset(configs)
+        start = env.state.agent_pos.clone()
+        g = torch.Generator().manual_seed(0)
+        for _ in range(5):
+            if continuous:
+                actions = {"speaker_0": torch.rand(8, 3, generator=g, dtype=torch.float64),
+                           "listener_0": torch.rand(8, 5, generator=g, dtype=torch.float64)}
+            else:
+                actions = {"speaker_0": torch.randint(3, (8,), generator=g),
+                           "listener_0": torch.randint(5, (8,), generator=g)}
+            env.step(actions)
+        assert torch.equal(env.state.agent_pos[0], start[0]) and not torch.equal(env.state.agent_pos[1], start[1])
+        assert (env.state.comm[1] == 0).all() and (env.state.comm[0] != 0).any()
+    with pytest.raises(ValueError, match=r"speaker_0 is outside Discrete\(3\)"):
+        env.step(torch.tensor([[3, 0]] * 8))
+    continuous_env = make("cooperative-communication", 8, dtype=torch.float64)
+    continuous_env.reset(configs)
+    with pytest.raises(ValueError, match=r"different widths \{'speaker_0': 3, 'listener_0': 5\}: pass a dict"):
+        continuous_env.step(torch.zeros(8, 2, 5, dtype=torch.float64))
+    with pytest.raises(ValueError, match=r"speaker_0 has shape \(8, 5\), expected \(8, 3\)"):
+        continuous_env.step({agent: torch.zeros(8, 5, dtype=torch.float64) for agent in continuous_env.agents})
+
+
 def test_names_and_aliases() -> None:
     for alias in ("simple_crypto", "simple_crypto_v3", "covert-communication", "covert_communication"):
         assert canonical_name(alias) == "covert-communication"

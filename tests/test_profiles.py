@@ -1,8 +1,8 @@
 """The mpe-2018 profile against mpe2 patched into the 2018 MPE, and each of its differences shown to matter.
 
 The patches below are the 2018 world as openai/multiagent-particle-envs has it: velocity updated before position, the
-movement sign flipped, the physical-deception adversary rewarded with minus the squared distance, and actions
-passed through without mpe2's clipping wrapper.
+movement sign flipped, the physical-deception adversary rewarded with minus the squared distance, actions passed
+through without mpe2's clipping wrapper, and every agent of a collaborative world given the sum of all rewards.
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ from tests.mpe2_rollout import engine_rollout, make_actions, rollout
 
 NUM_CONFIGS = 200
 # the paper's four and the cooperative scenarios whose 2018 world the profile reproduces
-PROFILED = [*NAMES, "simple"]
+PROFILED = [*NAMES, "simple", "cooperative-communication"]
 MOVING = [name for name in PROFILED if any(get(name).bodies.movable)]
 
 
@@ -55,9 +55,18 @@ def mpe_2018(monkeypatch: pytest.MonkeyPatch) -> None:
     def squared_adversary_reward(self, agent, world) -> float:
         return -np.sum(np.square(agent.state.p_pos - agent.goal_a.state.p_pos))
 
+    execute = simple_env.SimpleEnv._execute_world_step
+
+    def execute_2018(self) -> None:  # MultiAgentEnv.step: own rewards, summed when collaborative
+        execute(self)
+        own = [float(self.scenario.reward(agent, self.world)) for agent in self.world.agents]
+        for agent, reward in zip(self.world.agents, own, strict=True):
+            self.rewards[agent.name] = float(np.sum(own)) if getattr(self.world, "collaborative", False) else reward
+
     monkeypatch.setattr(core.World, "integrate_state", integrate_2018)
     monkeypatch.setattr(simple_env.SimpleEnv, "_set_action", set_action_2018)
     monkeypatch.setattr(simple_adversary.Scenario, "adversary_reward", squared_adversary_reward)
+    monkeypatch.setattr(simple_env.SimpleEnv, "_execute_world_step", execute_2018)
     monkeypatch.setattr(ClipOutOfBoundsWrapper, "step", BaseWrapper.step)
 
 
@@ -84,6 +93,7 @@ def test_mpe_2018_profile_matches_the_2018_world(mpe_2018: None, name: str, kind
     ("action_sign", MOVING, "uniform"),
     ("squared_deception_adversary", ["physical-deception"], "uniform"),
     ("clip_actions", PROFILED, "out-of-box"),
+    ("shared_collaborative_reward", ["cooperative-communication"], "uniform"),
 ])
 def test_each_2018_difference_matters(mpe_2018: None, field: str, names: list[str], kind: str) -> None:
     """Undo one difference and the 2018 world is no longer reproduced."""

@@ -31,14 +31,26 @@ def _identity_index(items: list[Any], target: Any) -> int:
     return next(i for i, item in enumerate(items) if item is target)
 
 
+# scenarios whose goals mpe2 keeps as an agent's `goal_b` (the landmark its `goal_a`, another agent, must reach):
+# per configuration field the agent holding it, and what mpe2 adds to the goal's colour for the agent to reach it.
+# Elsewhere every agent's `goal_a` is the goal landmark.
+GOAL_B_HOLDERS: dict[str, tuple[dict[str, int], float]] = {
+    "cooperative-communication": ({"goal": 0}, 0.45),  # the speaker's
+}
+
+
 def read_world(env: Any, name: str) -> dict[str, np.ndarray | np.int64]:
     """The configuration fields of the world an mpe2 env holds now."""
     spec = get(name)
     world = env.unwrapped.world
     goal = key = -1
-    if spec.has_goal:
+    holders, _ = GOAL_B_HOLDERS.get(spec.name, ({}, 0.0))
+    if holders:
+        goal, key = (_identity_index(world.landmarks, world.agents[holders[field]].goal_b) if field in holders else -1
+                     for field in ("goal", "key"))
+    elif spec.has_goal:
         goal = _identity_index(world.landmarks, world.agents[0].goal_a)
-    if spec.has_key:  # Alice's key is the very colour array of the key landmark
+    if spec.has_key and not holders:  # Alice's key is the very colour array of the key landmark
         key = _identity_index([landmark.color for landmark in world.landmarks], world.agents[2].key)
     return {
         "agent_pos": np.array([agent.state.p_pos for agent in world.agents], dtype=np.float64),
@@ -77,12 +89,16 @@ def impose(env: Any, configs: ConfigSet, i: int = 0) -> dict[str, np.ndarray]:
     for landmark, pos in zip(world.landmarks, configs.landmark_pos[i], strict=True):
         landmark.state.p_pos = pos.copy()
         landmark.state.p_vel = np.zeros(world.dim_p)
-    if spec.has_goal:
+    holders, shade = GOAL_B_HOLDERS.get(spec.name, ({}, 0.0))
+    for field, holder in holders.items():  # and the colour the agent to reach it wears
+        world.agents[holder].goal_b = world.landmarks[int(getattr(configs, field)[i])]
+        world.agents[holder].goal_a.color = world.agents[holder].goal_b.color + shade
+    if spec.has_goal and not holders:
         goal = world.landmarks[int(configs.goal[i])]
         for agent in world.agents:
             agent.goal_a = goal
         _recolour(spec.name, world, int(configs.goal[i]))
-    if spec.has_key:
+    if spec.has_key and not holders:
         world.agents[2].key = world.landmarks[int(configs.key[i])].color
     return {agent: env.unwrapped.observe(agent) for agent in env.possible_agents}
 

@@ -80,6 +80,7 @@ class BatchedEnv:
         self.rules = RULES[self.spec.name](self.spec, self.profile, dtype, self.device)
         self.continuous_actions = continuous_actions
         self._lay_out_actions()
+        self.shared_reward = self.spec.collaborative and self.profile.shared_collaborative_reward
         self.physics = Physics(self.spec.bodies, self.profile, dtype, self.device, blocks=len(seeds),
                                dynamics=dynamics)
         # unseeded envs take their seed from torch's global generator, so torch.manual_seed makes them repeatable.
@@ -255,7 +256,10 @@ class BatchedEnv:
         agent_pos, agent_vel = self.physics.step(state.agent_pos, state.agent_vel, state.landmark_pos, actions)
         comm = actions[:, -self.spec.dim_c:].contiguous() if self.spec.dim_c else state.comm
         state = state._replace(agent_pos=agent_pos, agent_vel=agent_vel, comm=comm)
-        return state, self.observe(state), self.rules.reward(state), valid
+        rewards = self.rules.reward(state)
+        if self.shared_reward:  # the 2018 environment's shared_reward
+            rewards = rewards.sum(0, keepdim=True).expand_as(rewards)
+        return state, self.observe(state), rewards, valid
 
     def observe(self, state: WorldState) -> tuple[Tensor, ...]:
         """Observations (B, obs_dim) per agent, in agent order, as contiguous tensors."""

@@ -8,6 +8,7 @@ from collections.abc import Mapping
 
 from arena.errors import SettingsError
 from arena.scenarios import (
+    cooperative_communication,
     cooperative_navigation,
     covert_communication,
     keep_away,
@@ -26,6 +27,7 @@ RULES: dict[str, type[Rules]] = {
         predator_prey.PredatorPreyRules,
         cooperative_navigation.CooperativeNavigationRules,
         simple.SimpleRules,
+        cooperative_communication.CooperativeCommunicationRules,
     )
 }
 ENGINE_NAMES: tuple[str, ...] = tuple(RULES)  # every scenario the engine runs

@@ -50,6 +50,9 @@ class ScenarioSpec:
     bodies: Bodies
     sizes: tuple[tuple[str, int], ...] = ()  # mpe2's size parameters where they differ from its defaults
     local_ratio: float | None = None  # mpe2's weight of an agent's own reward, where the scenario takes one
+    # the 2018 scenario's `world.collaborative`, under which the 2018 environment gives every agent the sum of all
+    # rewards (arena.profiles); set where the engine reproduces the 2018 reward
+    collaborative: bool = False
 
     @property
     def mpe2_module(self) -> str:
