@@ -30,6 +30,8 @@ SETTINGS = [
     ("physical-deception", {"N": 4}),
     ("cooperative-navigation", {"N": 5, "local_ratio": 0.2}),
     ("cooperative-navigation", {"N": 2, "local_ratio": 1.0}),
+    ("cooperative-reference", {"local_ratio": 0.0}),
+    ("cooperative-reference", {"local_ratio": 1.0}),
 ]
 
 
@@ -85,6 +87,8 @@ def test_sized_rollout_matches_mpe2(name: str, parameters: dict[str, Any], conti
         assert (rewards <= -1).any()
     elif name == "cooperative-navigation":  # agents touch, so their rewards differ
         assert (rewards != rewards[..., :1]).any()
+    if name == "cooperative-reference":  # shared rewards only at 0, each its own at 1
+        assert bool((rewards[..., 0] == rewards[..., 1]).all()) == (parameters["local_ratio"] == 0.0)
 
 
 def test_discrete_actions_are_mpe2s_moves_in_both_profiles() -> None:

@@ -2,7 +2,8 @@
 
 The patches below are the 2018 world as openai/multiagent-particle-envs has it: velocity updated before position, the
 movement sign flipped, the physical-deception adversary rewarded with minus the squared distance, actions passed
-through without mpe2's clipping wrapper, and every agent of a collaborative world given the sum of all rewards.
+through without mpe2's clipping wrapper, every agent of a collaborative world given the sum of all rewards, and the
+reference agents rewarded with minus the squared distance without mpe2's local_ratio.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ import pytest
 import torch
 from mpe2._mpe_utils import core, simple_env
 from mpe2.simple_adversary import simple_adversary
+from mpe2.simple_reference import simple_reference
 from pettingzoo.utils.wrappers import BaseWrapper, ClipOutOfBoundsWrapper
 
 from arena.configs import load
@@ -25,7 +27,7 @@ from tests.mpe2_rollout import engine_rollout, make_actions, rollout
 
 NUM_CONFIGS = 200
 # the paper's four and the cooperative scenarios whose 2018 world the profile reproduces
-PROFILED = [*NAMES, "simple", "cooperative-communication"]
+PROFILED = [*NAMES, "simple", "cooperative-communication", "cooperative-reference"]
 MOVING = [name for name in PROFILED if any(get(name).bodies.movable)]
 
 
@@ -55,9 +57,12 @@ def mpe_2018(monkeypatch: pytest.MonkeyPatch) -> None:
     def squared_adversary_reward(self, agent, world) -> float:
         return -np.sum(np.square(agent.state.p_pos - agent.goal_a.state.p_pos))
 
+    def squared_reference_reward(self, agent, world) -> float:
+        return -np.sum(np.square(agent.goal_a.state.p_pos - agent.goal_b.state.p_pos))
+
     execute = simple_env.SimpleEnv._execute_world_step
 
-    def execute_2018(self) -> None:  # MultiAgentEnv.step: own rewards, summed when collaborative
+    def execute_2018(self) -> None:  # MultiAgentEnv.step: own rewards (no local_ratio), summed when collaborative
         execute(self)
         own = [float(self.scenario.reward(agent, self.world)) for agent in self.world.agents]
         for agent, reward in zip(self.world.agents, own, strict=True):
@@ -66,6 +71,7 @@ def mpe_2018(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(core.World, "integrate_state", integrate_2018)
     monkeypatch.setattr(simple_env.SimpleEnv, "_set_action", set_action_2018)
     monkeypatch.setattr(simple_adversary.Scenario, "adversary_reward", squared_adversary_reward)
+    monkeypatch.setattr(simple_reference.Scenario, "reward", squared_reference_reward)
     monkeypatch.setattr(simple_env.SimpleEnv, "_execute_world_step", execute_2018)
     monkeypatch.setattr(ClipOutOfBoundsWrapper, "step", BaseWrapper.step)
 
@@ -93,7 +99,8 @@ def test_mpe_2018_profile_matches_the_2018_world(mpe_2018: None, name: str, kind
     ("action_sign", MOVING, "uniform"),
     ("squared_deception_adversary", ["physical-deception"], "uniform"),
     ("clip_actions", PROFILED, "out-of-box"),
-    ("shared_collaborative_reward", ["cooperative-communication"], "uniform"),
+    ("shared_collaborative_reward", ["cooperative-communication", "cooperative-reference"], "uniform"),
+    ("squared_reference_reward", ["cooperative-reference"], "uniform"),
 ])
 def test_each_2018_difference_matters(mpe_2018: None, field: str, names: list[str], kind: str) -> None:
     """Undo one difference and the 2018 world is no longer reproduced."""

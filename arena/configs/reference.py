@@ -36,6 +36,7 @@ def _identity_index(items: list[Any], target: Any) -> int:
 # Elsewhere every agent's `goal_a` is the goal landmark.
 GOAL_B_HOLDERS: dict[str, tuple[dict[str, int], float]] = {
     "cooperative-communication": ({"goal": 0}, 0.45),  # the speaker's
+    "cooperative-reference": ({"goal": 0, "key": 1}, 0.0),  # each agent's: the goal it knows
 }
 
 

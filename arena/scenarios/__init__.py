@@ -10,6 +10,7 @@ from arena.errors import SettingsError
 from arena.scenarios import (
     cooperative_communication,
     cooperative_navigation,
+    cooperative_reference,
     covert_communication,
     keep_away,
     physical_deception,
@@ -28,6 +29,7 @@ RULES: dict[str, type[Rules]] = {
         cooperative_navigation.CooperativeNavigationRules,
         simple.SimpleRules,
         cooperative_communication.CooperativeCommunicationRules,
+        cooperative_reference.CooperativeReferenceRules,
     )
 }
 ENGINE_NAMES: tuple[str, ...] = tuple(RULES)  # every scenario the engine runs
