@@ -75,6 +75,9 @@ class TrainConfig:
         if not spec.adversary_team:  # the arena's runs pit a normal team against an adversary
             raise SettingsError(f"{spec.name} is cooperative (no adversary team); training takes the paper's "
                                 f"scenarios: {', '.join(NAMES)}")
+        if spec.name not in NAMES:  # the learners lay every agent's action out at one width
+            raise SettingsError(f"{spec.name}'s agents act with different widths {spec.act_dims}; training takes the "
+                                f"paper's scenarios: {', '.join(NAMES)}")
         object.__setattr__(self, "scenario", spec.name)
         get_profile(self.profile)
         check_device(self.device)

@@ -16,11 +16,14 @@
 5. shared rewards: in a world the 2018 scenario marks ``collaborative`` (speaker-listener, reference) the 2018
    environment gives every agent the sum of all agents' rewards (its ``shared_reward``); mpe2 ignores the flag;
 6. simple_reference: each agent's own reward is minus the squared distance in 2018 and minus the distance in mpe2,
-   which also mixes it with the mean over agents by ``local_ratio`` (the 2018 world has no ``local_ratio``).
+   which also mixes it with the mean over agents by ``local_ratio`` (the 2018 world has no ``local_ratio``);
+7. simple_world_comm: a prey's reward adds 0.05 times its distance to the nearest food in 2018 and subtracts it in
+   mpe2.
 
-Everything else in simple, simple_speaker_listener and simple_reference is the same in both. Cooperative navigation
-(simple_spread) is marked collaborative in 2018 too, and there each agent's own reward also counts its contact with
-itself; the engine does not reproduce that reward yet, so its mpe-2018 profile differs from mpe2 in 1 and 2 only.
+Everything else in simple, simple_speaker_listener, simple_reference and simple_world_comm is the same in both.
+Cooperative navigation (simple_spread) is marked collaborative in 2018 too, and there each agent's own reward also
+counts its contact with itself; the engine does not reproduce that reward yet, so its mpe-2018 profile differs from
+mpe2 in 1, 2 and 4 only.
 """
 
 from __future__ import annotations
@@ -41,6 +44,7 @@ class Profile:
     clip_actions: bool  # clip actions to [0, 1] as mpe2's ClipOutOfBoundsWrapper does
     shared_collaborative_reward: bool  # every agent of a collaborative world gets the sum of all rewards (2018)
     squared_reference_reward: bool  # simple_reference: own reward -d^2 and no local_ratio mix (2018) instead of -d
+    food_distance_bonus: bool  # world communication: prey gain (2018) or lose 0.05 x the nearest food's distance
 
     def __str__(self) -> str:
         return self.name
@@ -48,9 +52,11 @@ class Profile:
 
 PROFILES: dict[str, Profile] = {
     "mpe2": Profile("mpe2", position_first=True, action_sign=1.0, squared_deception_adversary=False,
-                    clip_actions=True, shared_collaborative_reward=False, squared_reference_reward=False),
+                    clip_actions=True, shared_collaborative_reward=False, squared_reference_reward=False,
+                    food_distance_bonus=False),
     "mpe-2018": Profile("mpe-2018", position_first=False, action_sign=-1.0, squared_deception_adversary=True,
-                        clip_actions=False, shared_collaborative_reward=True, squared_reference_reward=True),
+                        clip_actions=False, shared_collaborative_reward=True, squared_reference_reward=True,
+                        food_distance_bonus=True),
 }
 
 

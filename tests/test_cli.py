@@ -42,11 +42,11 @@ def test_configs_verify_reports_a_mismatch(monkeypatch) -> None:
 
 
 def test_unknown_scenario_is_one_line_without_traceback() -> None:
-    completed = subprocess.run([sys.executable, "-m", "arena.cli", "configs", "verify", "--envs", "simple_world_comm"],
+    completed = subprocess.run([sys.executable, "-m", "arena.cli", "configs", "verify", "--envs", "simple_line"],
                                capture_output=True, text=True, timeout=120)
     assert completed.returncode == 1
     assert completed.stderr.strip().count("\n") == 0
-    assert "unknown scenario 'simple_world_comm'" in completed.stderr and "predator-prey" in completed.stderr
+    assert "unknown scenario 'simple_line'" in completed.stderr and "predator-prey" in completed.stderr
     assert "Traceback" not in completed.stderr + completed.stdout
 
 

@@ -104,7 +104,7 @@ def test_malformed_sets_are_refused() -> None:
     with pytest.raises(ConfigSetError, match="finite"):
         ConfigSet("keep-away", **{**fields, "agent_pos": nan})
     with pytest.raises(ValueError, match="unknown scenario"):
-        ConfigSet("simple_world_comm", **fields)
+        ConfigSet("simple_line", **fields)
 
 
 def test_bad_files_are_refused(tmp_path, monkeypatch: pytest.MonkeyPatch) -> None:

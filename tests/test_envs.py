@@ -88,8 +88,8 @@ def test_names_and_aliases() -> None:
         assert canonical_name(alias) == "covert-communication"
     assert parse_list("all") == list(NAMES)
     assert parse_list("simple_tag, keep-away,simple_tag_v3") == ["predator-prey", "keep-away"]
-    with pytest.raises(ValueError, match=r"unknown scenario 'simple_world_comm'.*keep-away \(simple_push_v3\)"):
-        make("simple_world_comm")
+    with pytest.raises(ValueError, match=r"unknown scenario 'simple_line'.*keep-away \(simple_push_v3\)"):
+        make("simple_line")
     with pytest.raises(ValueError, match="no scenario"):
         parse_list(" , ")
 

@@ -59,6 +59,21 @@ def test_rollouts_are_not_trivial() -> None:
     assert reward["eve_0"].item() == 0.0  # Eve's all-zero message is not scored
 
 
+def test_world_communication_rollouts_are_not_trivial() -> None:
+    """The forests hide (a predator sees zeros for another agent), prey eat food and are caught, and only the leader
+    speaks: the differential test exercises each."""
+    n = NUM_CONFIGS
+    configs = load("world-communication")[:n]
+    spec = get("world-communication")
+    env = make("world-communication", n, dtype=torch.float64)
+    obs, rewards = engine_rollout(env, configs, make_actions("corners", n, STEPS, spec.num_agents, 9, seed=1))
+    others = obs[1][..., 14:24].reshape(n, STEPS + 1, 5, 2)  # adversary_0's view of the five other agents
+    assert (others == 0).all(-1).any(), "no agent was ever hidden"
+    assert (rewards[..., 4:] > 0).any(), "no prey ever ate"
+    assert (rewards[..., 0] >= 5).any(), "no prey was ever caught"
+    assert env.state is not None and (env.state.comm[1:] == 0).all() and (env.state.comm[0] != 0).any()
+
+
 @pytest.mark.parametrize("name", ENGINE_NAMES)
 def test_float32_tracks_float64(name: str) -> None:
     spec = get(name)

@@ -32,6 +32,10 @@ SETTINGS = [
     ("cooperative-navigation", {"N": 2, "local_ratio": 1.0}),
     ("cooperative-reference", {"local_ratio": 0.0}),
     ("cooperative-reference", {"local_ratio": 1.0}),
+    ("world-communication", {"num_good": 1, "num_adversaries": 1, "num_obstacles": 2, "num_food": 1,
+                             "num_forests": 1}),
+    ("world-communication", {"num_good": 3, "num_adversaries": 2, "num_obstacles": 1, "num_food": 3,
+                             "num_forests": 3}),
 ]
 
 
@@ -235,3 +239,5 @@ def test_cooperative_scenarios_do_not_train() -> None:
 
     with pytest.raises(ValueError, match="cooperative-navigation is cooperative"):
         TrainConfig("simple_spread")
+    with pytest.raises(ValueError, match=r"world-communication's agents act with different widths \(9, 5,"):
+        TrainConfig("simple_world_comm")

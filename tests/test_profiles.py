@@ -3,7 +3,8 @@
 The patches below are the 2018 world as openai/multiagent-particle-envs has it: velocity updated before position, the
 movement sign flipped, the physical-deception adversary rewarded with minus the squared distance, actions passed
 through without mpe2's clipping wrapper, every agent of a collaborative world given the sum of all rewards, and the
-reference agents rewarded with minus the squared distance without mpe2's local_ratio.
+reference agents rewarded with minus the squared distance without mpe2's local_ratio, and the world-communication
+prey rewarded, not penalised, for their distance to the nearest food.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ import torch
 from mpe2._mpe_utils import core, simple_env
 from mpe2.simple_adversary import simple_adversary
 from mpe2.simple_reference import simple_reference
+from mpe2.simple_world_comm import simple_world_comm
 from pettingzoo.utils.wrappers import BaseWrapper, ClipOutOfBoundsWrapper
 
 from arena.configs import load
@@ -27,7 +29,7 @@ from tests.mpe2_rollout import engine_rollout, make_actions, rollout
 
 NUM_CONFIGS = 200
 # the paper's four and the cooperative scenarios whose 2018 world the profile reproduces
-PROFILED = [*NAMES, "simple", "cooperative-communication", "cooperative-reference"]
+PROFILED = [*NAMES, "simple", "cooperative-communication", "cooperative-reference", "world-communication"]
 MOVING = [name for name in PROFILED if any(get(name).bodies.movable)]
 
 
@@ -60,6 +62,12 @@ def mpe_2018(monkeypatch: pytest.MonkeyPatch) -> None:
     def squared_reference_reward(self, agent, world) -> float:
         return -np.sum(np.square(agent.goal_a.state.p_pos - agent.goal_b.state.p_pos))
 
+    prey_reward = simple_world_comm.Scenario.agent_reward
+
+    def prey_reward_2018(self, agent, world) -> float:  # + 0.05 x the nearest food's distance, where mpe2 has -
+        nearest = min(np.sqrt(np.sum(np.square(food.state.p_pos - agent.state.p_pos))) for food in world.food)
+        return prey_reward(self, agent, world) + 0.1 * nearest
+
     execute = simple_env.SimpleEnv._execute_world_step
 
     def execute_2018(self) -> None:  # MultiAgentEnv.step: own rewards (no local_ratio), summed when collaborative
@@ -73,6 +81,7 @@ def mpe_2018(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(simple_adversary.Scenario, "adversary_reward", squared_adversary_reward)
     monkeypatch.setattr(simple_reference.Scenario, "reward", squared_reference_reward)
     monkeypatch.setattr(simple_env.SimpleEnv, "_execute_world_step", execute_2018)
+    monkeypatch.setattr(simple_world_comm.Scenario, "agent_reward", prey_reward_2018)
     monkeypatch.setattr(ClipOutOfBoundsWrapper, "step", BaseWrapper.step)
 
 
@@ -101,6 +110,7 @@ def test_mpe_2018_profile_matches_the_2018_world(mpe_2018: None, name: str, kind
     ("clip_actions", PROFILED, "out-of-box"),
     ("shared_collaborative_reward", ["cooperative-communication", "cooperative-reference"], "uniform"),
     ("squared_reference_reward", ["cooperative-reference"], "uniform"),
+    ("food_distance_bonus", ["world-communication"], "uniform"),
 ])
 def test_each_2018_difference_matters(mpe_2018: None, field: str, names: list[str], kind: str) -> None:
     """Undo one difference and the 2018 world is no longer reproduced."""

@@ -78,13 +78,16 @@ class PettingZooView(ParallelEnv):
             self._seed(None)
 
     def _draw(self) -> ConfigSet:
-        """One world with mpe2's reset_world draws in its order: goal, key (crypto), agents, then landmarks."""
+        """One world with mpe2's reset_world draws in its order: goal, key (crypto), agents, landmarks, then the last
+        `landmarks_drawn_again` landmarks once more (world communication's food and forests)."""
         spec, rng = self.env.spec, self.np_random
         goal = int(rng.integers(spec.num_landmarks)) if spec.has_goal else -1
         key = int(rng.integers(spec.num_landmarks)) if spec.has_key else -1
         agent_pos = np.stack([rng.uniform(-1, 1, 2) for _ in range(spec.num_agents)])
         r = spec.landmark_range
         landmark_pos = np.stack([rng.uniform(-r, r, 2) for _ in range(spec.num_landmarks)])
+        for i in range(spec.num_landmarks - spec.landmarks_drawn_again, spec.num_landmarks):
+            landmark_pos[i] = rng.uniform(-r, r, 2)
         return ConfigSet(spec.name, agent_pos[None], landmark_pos[None], np.array([goal]), np.array([key]),
                          np.array([-1]), sizes=spec.sizes)
 

@@ -1,5 +1,6 @@
 """The engine's scenarios, by canonical name, with mpe2 ids as aliases: the paper's four, which pit a normal team
-against an adversary, then cooperative ones (mpe2's others), whose whole team is the normal team."""
+against an adversary, then mpe2's others: cooperative ones, whose whole team is the normal team, and world
+communication, whose predators are the normal team as in predator-prey."""
 
 from __future__ import annotations
 
@@ -16,25 +17,30 @@ from arena.scenarios import (
     physical_deception,
     predator_prey,
     simple,
+    world_communication,
 )
 from arena.scenarios.base import Rules, ScenarioSpec, WorldState
 
+PAPER_RULES: tuple[type[Rules], ...] = (
+    covert_communication.CovertCommunicationRules,
+    keep_away.KeepAwayRules,
+    physical_deception.PhysicalDeceptionRules,
+    predator_prey.PredatorPreyRules,
+)
 RULES: dict[str, type[Rules]] = {
     rules.spec.name: rules
     for rules in (
-        covert_communication.CovertCommunicationRules,
-        keep_away.KeepAwayRules,
-        physical_deception.PhysicalDeceptionRules,
-        predator_prey.PredatorPreyRules,
+        *PAPER_RULES,
         cooperative_navigation.CooperativeNavigationRules,
         simple.SimpleRules,
         cooperative_communication.CooperativeCommunicationRules,
         cooperative_reference.CooperativeReferenceRules,
+        world_communication.WorldCommunicationRules,
     )
 }
 ENGINE_NAMES: tuple[str, ...] = tuple(RULES)  # every scenario the engine runs
 # the paper's, in its order: what `--envs all` means, what training, cross-play and disruption take
-NAMES: tuple[str, ...] = tuple(name for name, rules in RULES.items() if rules.spec.adversary_team)
+NAMES: tuple[str, ...] = tuple(rules.spec.name for rules in PAPER_RULES)
 SCENARIOS: dict[str, ScenarioSpec] = {name: rules.spec for name, rules in RULES.items()}
 ALIASES: dict[str, str] = {}
 for _spec in SCENARIOS.values():

@@ -53,6 +53,7 @@ class ScenarioSpec:
     # the 2018 scenario's `world.collaborative`, under which the 2018 environment gives every agent the sum of all
     # rewards (arena.profiles); set where the engine reproduces the 2018 reward
     collaborative: bool = False
+    landmarks_drawn_again: int = 0  # the last k landmarks, which mpe2's reset_world draws a second time, in order
 
     @property
     def mpe2_module(self) -> str:
