@@ -27,17 +27,14 @@ PAPER_RULES: tuple[type[Rules], ...] = (
     physical_deception.PhysicalDeceptionRules,
     predator_prey.PredatorPreyRules,
 )
-RULES: dict[str, type[Rules]] = {
-    rules.spec.name: rules
-    for rules in (
-        *PAPER_RULES,
-        cooperative_navigation.CooperativeNavigationRules,
-        simple.SimpleRules,
-        cooperative_communication.CooperativeCommunicationRules,
-        cooperative_reference.CooperativeReferenceRules,
-        world_communication.WorldCommunicationRules,
-    )
-}
+OTHER_RULES: tuple[type[Rules], ...] = (
+    cooperative_navigation.CooperativeNavigationRules,
+    simple.SimpleRules,
+    cooperative_communication.CooperativeCommunicationRules,
+    cooperative_reference.CooperativeReferenceRules,
+    world_communication.WorldCommunicationRules,
+)
+RULES: dict[str, type[Rules]] = {rules.spec.name: rules for rules in (*PAPER_RULES, *OTHER_RULES)}
 ENGINE_NAMES: tuple[str, ...] = tuple(RULES)  # every scenario the engine runs
 # the paper's, in its order: what `--envs all` means, what training, cross-play and disruption take
 NAMES: tuple[str, ...] = tuple(rules.spec.name for rules in PAPER_RULES)
