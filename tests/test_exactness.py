@@ -23,7 +23,7 @@ KINDS = ("zeros", "ones", "corners", "uniform", "out-of-box")
 def test_rollout_matches_mpe2(name: str, kind: str) -> None:
     spec = get(name)
     configs = load(name)[:NUM_CONFIGS]
-    actions = make_actions(kind, NUM_CONFIGS, STEPS, spec.num_agents, spec.act_dim, seed=ENGINE_NAMES.index(name))
+    actions = make_actions(kind, NUM_CONFIGS, STEPS, spec.num_agents, max(spec.act_dims), seed=ENGINE_NAMES.index(name))
     ref_obs, ref_rewards, ref_public = rollout(mpe2_env(name), configs, actions)
     env = make(name, NUM_CONFIGS, dtype=torch.float64)
     obs, rewards = engine_rollout(env, configs, actions)
@@ -59,11 +59,26 @@ def test_rollouts_are_not_trivial() -> None:
     assert reward["eve_0"].item() == 0.0  # Eve's all-zero message is not scored
 
 
+def test_world_communication_rollouts_are_not_trivial() -> None:
+    """The forests hide (a predator sees zeros for another agent), prey eat food and are caught, and only the leader
+    speaks: the differential test exercises each."""
+    n = NUM_CONFIGS
+    configs = load("world-communication")[:n]
+    spec = get("world-communication")
+    env = make("world-communication", n, dtype=torch.float64)
+    obs, rewards = engine_rollout(env, configs, make_actions("corners", n, STEPS, spec.num_agents, 9, seed=1))
+    others = obs[1][..., 14:24].reshape(n, STEPS + 1, 5, 2)  # adversary_0's view of the five other agents
+    assert (others == 0).all(-1).any(), "no agent was ever hidden"
+    assert (rewards[..., 4:] > 0).any(), "no prey ever ate"
+    assert (rewards[..., 0] >= 5).any(), "no prey was ever caught"
+    assert env.state is not None and (env.state.comm[1:] == 0).all() and (env.state.comm[0] != 0).any()
+
+
 @pytest.mark.parametrize("name", ENGINE_NAMES)
 def test_float32_tracks_float64(name: str) -> None:
     spec = get(name)
     configs = load(name)[:NUM_CONFIGS]
-    actions = make_actions("uniform", NUM_CONFIGS, STEPS, spec.num_agents, spec.act_dim)
+    actions = make_actions("uniform", NUM_CONFIGS, STEPS, spec.num_agents, max(spec.act_dims))
     obs64, rewards64 = engine_rollout(make(name, NUM_CONFIGS, dtype=torch.float64), configs, actions)
     obs32, rewards32 = engine_rollout(make(name, NUM_CONFIGS, dtype=torch.float32), configs, actions)
     # float32 rounding over 25 steps, which another CPU's kernels change: measured up to 2.1e-5 (predator-prey),
@@ -78,7 +93,7 @@ def test_compiled_step_equals_eager(name: str) -> None:
     spec = get(name)
     n = 64
     configs = load(name)[:n]
-    actions = make_actions("corners", n, STEPS, spec.num_agents, spec.act_dim)
+    actions = make_actions("corners", n, STEPS, spec.num_agents, max(spec.act_dims))
     eager_obs, eager_rewards = engine_rollout(make(name, n, dtype=torch.float64), configs, actions)
     compiled_obs, compiled_rewards = engine_rollout(make(name, n, dtype=torch.float64, compile=True), configs,
                                                     actions)

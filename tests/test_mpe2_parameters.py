@@ -28,12 +28,18 @@ SETTINGS = [
     ("physical-deception", {"N": 4}),
     ("cooperative-navigation", {"N": 5, "local_ratio": 0.2}),
     ("cooperative-navigation", {"N": 2, "local_ratio": 1.0}),
+    ("cooperative-reference", {"local_ratio": 0.0}),
+    ("cooperative-reference", {"local_ratio": 1.0}),
+    ("world-communication", {"num_good": 1, "num_adversaries": 1, "num_obstacles": 2, "num_food": 1,
+                             "num_forests": 1}),
+    ("world-communication", {"num_good": 3, "num_adversaries": 2, "num_obstacles": 1, "num_food": 3,
+                             "num_forests": 3}),
 ]
 
 
-def discrete_actions(n: int, steps: int, agents: int, count: int, seed: int) -> np.ndarray:
-    """(n, steps, agents) int64, uniform over Discrete(count)."""
-    return np.random.default_rng(seed).integers(0, count, (n, steps, agents))
+def discrete_actions(n: int, steps: int, counts: tuple[int, ...], seed: int) -> np.ndarray:
+    """(n, steps, agents) int64, each agent's uniform over its Discrete(count)."""
+    return np.random.default_rng(seed).integers(0, counts, (n, steps, len(counts)))
 
 
 def assert_rollouts_match(reference: Any, env: Any, configs: Any, actions: np.ndarray, what: str) -> float:
@@ -54,7 +60,7 @@ def assert_rollouts_match(reference: Any, env: Any, configs: Any, actions: np.nd
 def test_discrete_rollout_matches_mpe2(name: str) -> None:
     spec = get(name)
     configs = load(name)[:NUM_CONFIGS]
-    actions = discrete_actions(NUM_CONFIGS, STEPS, spec.num_agents, spec.act_dim, seed=ENGINE_NAMES.index(name))
+    actions = discrete_actions(NUM_CONFIGS, STEPS, spec.action_counts, seed=ENGINE_NAMES.index(name))
     env = make(name, NUM_CONFIGS, dtype=torch.float64, continuous_actions=False)
     assert_rollouts_match(mpe2_env(name, continuous_actions=False), env, configs, actions, f"{name} discrete")
 
@@ -71,9 +77,9 @@ def test_sized_rollout_matches_mpe2(name: str, parameters: dict[str, Any], conti
     assert env.obs_dims == {agent: reference.observation_space(agent).shape[0] for agent in env.agents}
     spec = env.spec
     if continuous:
-        actions = make_actions("corners", n, STEPS, spec.num_agents, spec.act_dim, seed=1)
+        actions = make_actions("corners", n, STEPS, spec.num_agents, max(spec.act_dims), seed=1)
     else:
-        actions = discrete_actions(n, STEPS, spec.num_agents, spec.act_dim, seed=1)
+        actions = discrete_actions(n, STEPS, spec.action_counts, seed=1)
     assert_rollouts_match(reference, env, configs, actions, f"{name} {parameters}")
     _, rewards = engine_rollout(env, configs, actions)
     if name == "predator-prey":  # every prey may be caught, by several predators at once
@@ -83,6 +89,8 @@ def test_sized_rollout_matches_mpe2(name: str, parameters: dict[str, Any], conti
         assert (rewards <= -1).any()
     elif name == "cooperative-navigation":  # agents touch, so their rewards differ
         assert (rewards != rewards[..., :1]).any()
+    if name == "cooperative-reference":  # shared rewards only at 0, each its own at 1
+        assert bool((rewards[..., 0] == rewards[..., 1]).all()) == (parameters["local_ratio"] == 0.0)
 
 
 def test_discrete_actions_are_mpe2s_moves_in_both_profiles() -> None:
@@ -219,3 +227,5 @@ def test_cooperative_scenarios_do_not_train() -> None:
 
     with pytest.raises(ValueError, match="cooperative-navigation is cooperative"):
         TrainConfig("simple_spread")
+    with pytest.raises(ValueError, match=r"world-communication's agents act with different widths \(9, 5,"):
+        TrainConfig("simple_world_comm")

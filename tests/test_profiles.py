@@ -1,8 +1,10 @@
 """The mpe-2018 profile against mpe2 patched into the 2018 MPE, and each of its differences shown to matter.
 
 The patches below are the 2018 world as openai/multiagent-particle-envs has it: velocity updated before position, the
-movement sign flipped, the physical-deception adversary rewarded with minus the squared distance, and actions
-passed through without mpe2's clipping wrapper.
+movement sign flipped, the physical-deception adversary rewarded with minus the squared distance, actions passed
+through without mpe2's clipping wrapper, every agent of a collaborative world given the sum of all rewards, and the
+reference agents rewarded with minus the squared distance without mpe2's local_ratio, and the world-communication
+prey rewarded, not penalised, for their distance to the nearest food.
 """
 
 from __future__ import annotations
@@ -14,6 +16,8 @@ import pytest
 import torch
 from mpe2._mpe_utils import core, simple_env
 from mpe2.simple_adversary import simple_adversary
+from mpe2.simple_reference import simple_reference
+from mpe2.simple_world_comm import simple_world_comm
 from pettingzoo.utils.wrappers import BaseWrapper, ClipOutOfBoundsWrapper
 
 from arena.configs import load
@@ -24,7 +28,9 @@ from arena.scenarios import NAMES, get
 from tests.mpe2_rollout import engine_rollout, make_actions, rollout
 
 NUM_CONFIGS = 100
-MOVING = [name for name in NAMES if get(name).bodies.movable]
+# the paper's four and the cooperative scenarios whose 2018 world the profile reproduces
+PROFILED = [*NAMES, "simple", "cooperative-communication", "cooperative-reference", "world-communication"]
+MOVING = [name for name in PROFILED if any(get(name).bodies.movable)]
 
 
 def integrate_2018(world: core.World, p_force: list) -> None:
@@ -53,9 +59,29 @@ def mpe_2018(monkeypatch: pytest.MonkeyPatch) -> None:
     def squared_adversary_reward(self, agent, world) -> float:
         return -np.sum(np.square(agent.state.p_pos - agent.goal_a.state.p_pos))
 
+    def squared_reference_reward(self, agent, world) -> float:
+        return -np.sum(np.square(agent.goal_a.state.p_pos - agent.goal_b.state.p_pos))
+
+    prey_reward = simple_world_comm.Scenario.agent_reward
+
+    def prey_reward_2018(self, agent, world) -> float:  # + 0.05 x the nearest food's distance, where mpe2 has -
+        nearest = min(np.sqrt(np.sum(np.square(food.state.p_pos - agent.state.p_pos))) for food in world.food)
+        return prey_reward(self, agent, world) + 0.1 * nearest
+
+    execute = simple_env.SimpleEnv._execute_world_step
+
+    def execute_2018(self) -> None:  # MultiAgentEnv.step: own rewards (no local_ratio), summed when collaborative
+        execute(self)
+        own = [float(self.scenario.reward(agent, self.world)) for agent in self.world.agents]
+        for agent, reward in zip(self.world.agents, own, strict=True):
+            self.rewards[agent.name] = float(np.sum(own)) if getattr(self.world, "collaborative", False) else reward
+
     monkeypatch.setattr(core.World, "integrate_state", integrate_2018)
     monkeypatch.setattr(simple_env.SimpleEnv, "_set_action", set_action_2018)
     monkeypatch.setattr(simple_adversary.Scenario, "adversary_reward", squared_adversary_reward)
+    monkeypatch.setattr(simple_reference.Scenario, "reward", squared_reference_reward)
+    monkeypatch.setattr(simple_env.SimpleEnv, "_execute_world_step", execute_2018)
+    monkeypatch.setattr(simple_world_comm.Scenario, "agent_reward", prey_reward_2018)
     monkeypatch.setattr(ClipOutOfBoundsWrapper, "step", BaseWrapper.step)
 
 
@@ -63,7 +89,7 @@ def compare(name: str, profile, kind: str, n: int = NUM_CONFIGS) -> tuple[float,
     """Largest observation and reward differences between the engine and the patched mpe2 over n rollouts."""
     spec = get(name)
     configs = load(name)[:n]
-    actions = make_actions(kind, n, 25, spec.num_agents, spec.act_dim, seed=7)
+    actions = make_actions(kind, n, 25, spec.num_agents, max(spec.act_dims), seed=7)
     ref_obs, ref_rewards, _ = rollout(mpe2_env(name), configs, actions)
     obs, rewards = engine_rollout(make(name, n, profile=profile, dtype=torch.float64), configs, actions)
     obs_error = max(np.abs(a - b).max() for a, b in zip(obs, ref_obs, strict=True))
@@ -71,7 +97,7 @@ def compare(name: str, profile, kind: str, n: int = NUM_CONFIGS) -> tuple[float,
 
 
 @pytest.mark.parametrize("kind", ["uniform", "out-of-box"])
-@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("name", PROFILED)
 def test_mpe_2018_profile_matches_the_2018_world(mpe_2018: None, name: str, kind: str) -> None:
     obs_error, reward_error = compare(name, "mpe-2018", kind)
     assert obs_error < 1e-6 and reward_error < 1e-6
@@ -81,7 +107,10 @@ def test_mpe_2018_profile_matches_the_2018_world(mpe_2018: None, name: str, kind
     ("position_first", MOVING, "uniform"),
     ("action_sign", MOVING, "uniform"),
     ("squared_deception_adversary", ["physical-deception"], "uniform"),
-    ("clip_actions", NAMES, "out-of-box"),
+    ("clip_actions", PROFILED, "out-of-box"),
+    ("shared_collaborative_reward", ["cooperative-communication", "cooperative-reference"], "uniform"),
+    ("squared_reference_reward", ["cooperative-reference"], "uniform"),
+    ("food_distance_bonus", ["world-communication"], "uniform"),
 ])
 def test_each_2018_difference_matters(mpe_2018: None, field: str, names: list[str], kind: str) -> None:
     """Undo one difference and the 2018 world is no longer reproduced."""

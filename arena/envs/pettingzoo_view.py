@@ -80,13 +80,16 @@ class PettingZooView(ParallelEnv):
             self._seed(None)
 
     def _draw(self) -> ConfigSet:
-        """One world with mpe2's reset_world draws in its order: goal, key (crypto), agents, then landmarks."""
+        """One world with mpe2's reset_world draws in its order: goal, key (crypto), agents, landmarks, then the last
+        `landmarks_drawn_again` landmarks once more (world communication's food and forests)."""
         spec, rng = self.env.spec, self.np_random
         goal = int(rng.integers(spec.num_landmarks)) if spec.has_goal else -1
         key = int(rng.integers(spec.num_landmarks)) if spec.has_key else -1
         agent_pos = np.stack([rng.uniform(-1, 1, 2) for _ in range(spec.num_agents)])
         r = spec.landmark_range
         landmark_pos = np.stack([rng.uniform(-r, r, 2) for _ in range(spec.num_landmarks)])
+        for i in range(spec.num_landmarks - spec.landmarks_drawn_again, spec.num_landmarks):
+            landmark_pos[i] = rng.uniform(-r, r, 2)
         return ConfigSet(spec.name, agent_pos[None], landmark_pos[None], np.array([goal]), np.array([key]),
                          np.array([-1]), sizes=spec.sizes)
 
@@ -96,10 +99,10 @@ class PettingZooView(ParallelEnv):
 
     @functools.cache  # noqa: B019
     def action_space(self, agent: str) -> spaces.Box | spaces.Discrete:
-        """mpe2's: Box(0, 1, (act_dim,)) float32, or Discrete(act_dim) without continuous actions."""
+        """mpe2's: Box(0, 1, (width,)) float32, or Discrete(n) without continuous actions."""
         if self.continuous_actions:
             return spaces.Box(0.0, 1.0, (self.env.act_dims[agent],), dtype=np.float32)
-        return spaces.Discrete(self.env.act_dims[agent])
+        return spaces.Discrete(self.env.action_counts[agent])
 
     def reset(self, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[dict, dict]:
         """mpe2's world for `seed`; without one, the next draw of the view's stream (options={"configs": c}
@@ -138,7 +141,7 @@ class PettingZooView(ParallelEnv):
             return np.asarray(action, dtype=np.float64)
         index = np.asarray(action)
         if index.shape != () or not np.issubdtype(index.dtype, np.integer):  # a float would truncate silently
-            raise ValueError(f"action of {agent} must be an integer of Discrete({self.env.act_dims[agent]}), "
+            raise ValueError(f"action of {agent} must be an integer of Discrete({self.env.action_counts[agent]}), "
                              f"got {action!r}")
         return index.astype(np.int64)
 
