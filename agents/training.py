@@ -39,7 +39,7 @@ from arena.errors import ArenaError, SettingsError
 from arena.files import OutputError, write_json, write_rows
 from arena.locks import output_folder
 from arena.profiles import get_profile, profile_setting
-from arena.scenarios import NAMES, get
+from arena.scenarios import get
 from arena.settings import setting
 
 __all__ = ["BatchError", "Diverged", "Progress", "Runs", "TrainConfig", "batch_problem", "saved_episodes", "train",
@@ -57,7 +57,8 @@ class TrainConfig:
 
     scenario: str
     normal_algo: str = setting("maddpg", f"Algorithm of the normal team: {', '.join(ALGORITHMS)}.")
-    adversary_algo: str = setting("maddpg", f"Algorithm of the adversary: {', '.join(ALGORITHMS)}.")
+    adversary_algo: str = setting("maddpg", f"Algorithm of the adversary: {', '.join(ALGORITHMS)}; a cooperative "
+                                            "scenario has none, and its whole team trains with the normal one.")
     seed: int = setting(0, "Random seed of a single run.")
     episodes: int = setting(60_000, "Episodes to train, counted over all parallel worlds.")
     num_envs: int = setting(100, "Parallel worlds; the data and update budget do not depend on it.")
@@ -71,11 +72,7 @@ class TrainConfig:
     hp: Hyperparameters = field(default_factory=Hyperparameters)
 
     def __post_init__(self) -> None:
-        spec = get(self.scenario)
-        if not spec.adversary_team:  # the arena's runs pit a normal team against an adversary
-            raise SettingsError(f"{spec.name} is cooperative (no adversary team); training takes the paper's "
-                                f"scenarios: {', '.join(NAMES)}")
-        object.__setattr__(self, "scenario", spec.name)
+        object.__setattr__(self, "scenario", get(self.scenario).name)
         get_profile(self.profile)
         check_device(self.device)
         if self.compile:
@@ -176,17 +173,21 @@ class Runs(Rollout):
         return slice(run * n, (run + 1) * n)
 
     def team_means(self, returns: Tensor) -> dict[str, float]:
-        """Mean episode returns of the normal and adversary teams for one run's returns (B, N)."""
+        """Mean episode returns of the normal and adversary teams for one run's returns (B, N); a cooperative
+        scenario has the normal team only."""
         means = returns.mean(0)
         return {side: float(means[[self.spec.agents.index(a) for a in team]].mean())
-                for side, team in (("normal", self.spec.normal_team), ("adversary", self.spec.adversary_team))}
+                for side, team in (("normal", self.spec.normal_team), ("adversary", self.spec.adversary_team))
+                if team}
 
     def curve_row(self, returns: Tensor) -> dict[str, float]:
         row: dict[str, float] = {"episodes": self.episodes, "transitions": self.transitions,
                                  "update_rounds": self.update_rounds, "wall_time_s": round(self.wall_time, 3)}
         means = returns.mean(0)
         row.update({f"reward_{agent}": float(means[i]) for i, agent in enumerate(self.spec.agents)})
-        row.update({f"reward_{side}_team": value for side, value in self.team_means(returns).items()})
+        # every curve has both team columns (`results.loading` reads them); no adversary is NaN, not a number
+        row.update({"reward_normal_team": float("nan"), "reward_adversary_team": float("nan"),
+                    **{f"reward_{side}_team": value for side, value in self.team_means(returns).items()}})
         return row
 
     # ---- persistence -----------------------------------------------------------------------------------------

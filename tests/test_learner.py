@@ -291,21 +291,24 @@ NORMAL_TEAMS = {
     "keep-away": {"agent_0"},
     "physical-deception": {"agent_0", "agent_1"},
     "predator-prey": {"adversary_0", "adversary_1", "adversary_2"},
+    "cooperative-navigation": {"agent_0", "agent_1", "agent_2"},  # mpe2's simple_spread: no adversary
 }
 
 
 def oracle_rates(learner: Learner) -> tuple[torch.Tensor, torch.Tensor]:
     """(critic rates, actor rates), (K, N): Eqs. 13-14 with alpha for opponents and alpha_team for teammates in
-    the paper variant; the released code's in `reference-code` (critic: every other agent alpha; actor: none)."""
+    the paper variant; the released code's in `reference-code` (critic: every other agent alpha; actor: none).
+    With no adversary (a cooperative scenario) every other agent is the minimisation's, as Eq. 6 writes it: alpha."""
     spec, hp = learner.spec, learner.hp
     normal = NORMAL_TEAMS[spec.name]
+    cooperative = normal == set(spec.agents)
     critic = torch.zeros(spec.num_agents, spec.num_agents, dtype=learner.dtype)
     actor = torch.zeros_like(critic)
     for i, (learner_agent, algo) in enumerate(zip(spec.agents, learner.algorithms, strict=True)):
         for j, agent in enumerate(spec.agents):
             if algo != "m3ddpg" or i == j:
                 continue
-            opponent = (learner_agent in normal) != (agent in normal)
+            opponent = cooperative or (learner_agent in normal) != (agent in normal)
             if hp.maal_variant == "paper":
                 critic[i, j] = actor[i, j] = hp.alpha if opponent else hp.alpha_team
             else:
@@ -409,6 +412,10 @@ def autograd_round(learner: Learner, replay: ReplayBuffer, generator: torch.Gene
     ("keep-away", "m3ddpg", {"alpha": 0.05, "maal_steps": 3}),
     ("covert-communication", "ddpg", {}),
     ("physical-deception", {"adversary_0": "ddpg", "agent_0": "maddpg", "agent_1": "m3ddpg"}, {"alpha": 0.1}),
+    ("cooperative-navigation", "maddpg", {}),
+    ("cooperative-navigation", "m3ddpg", {"alpha": 0.1, "alpha_team": 0.01}),
+    ("cooperative-navigation", "m3ddpg", {"alpha": 0.1, "maal_variant": "reference-code"}),
+    ("cooperative-navigation", "ddpg", {}),
 ])
 def test_update_round_equals_autograd(scenario: str, algorithms: str | dict[str, str], hp: dict) -> None:
     """Three update rounds with the explicit gradients equal three written with autograd, in float64, for every

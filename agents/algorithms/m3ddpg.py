@@ -4,6 +4,12 @@ agents' worst-case actions, found by MAAL (`agents.maal`).
 MAAL rates (member i, agent j): alpha for opponents, alpha_team for teammates, never the member's own agent;
 the `reference-code` variant is the released code's: every other agent gets alpha in the critic target, and the
 actor ignores its perturbed Q.
+
+In a cooperative scenario (no adversary team) every other agent is treated as the worst case's: it gets alpha.
+This is the minimax objective as the paper writes it, Eqs. 6-10, a minimisation over every a_j with j != i
+(Eqs. 13-14 perturb every j != i at rate alpha_j); the paper's split into competitors and "(smaller)
+perturbations to collaborators" (end of section 4) is for mixed scenarios, and here it would leave only
+alpha_team, 1e-5 by default: M3DDPG would be MADDPG in all but name.
 """
 
 from __future__ import annotations
@@ -33,11 +39,13 @@ class M3DDPG(Algorithm):
         for member in members:
             spec, hp, i = member.spec, member.hp, member.agent
             team = [spec.role(agent) for agent in spec.agents]
+            cooperative = not spec.adversary_team
             for j in range(agents):
                 if j == i:
                     continue
                 if hp.maal_variant == "paper":
-                    critic[member.row, j] = actor[member.row, j] = hp.alpha if team[i] != team[j] else hp.alpha_team
+                    opponent = cooperative or team[i] != team[j]
+                    critic[member.row, j] = actor[member.row, j] = hp.alpha if opponent else hp.alpha_team
                 else:
                     critic[member.row, j] = hp.alpha
         self.critic_rates, self.actor_rates = critic.to(device), actor.to(device)
