@@ -116,6 +116,35 @@ class Lineup:
                         strict=True))
 
 
+class Seated:
+    """Some of a team's agents, playing only their seats (a partner's agent beside another team's in a
+    cooperative cross-play cell): the team's outputs for those agents, in the team's order."""
+
+    def __init__(self, team: Team, agents: Sequence[str]) -> None:
+        self.rows = [k for k, agent in enumerate(team.agents) if agent in agents]
+        if len(self.rows) != len(set(agents)):
+            raise SettingsError(f"a team of {team.agents} cannot play the seats {list(agents)}")
+        self.team, self.outputs_actions = team, team.outputs_actions
+        self.agents = [team.agents[k] for k in self.rows]
+
+    def logits(self, obs: dict[str, Tensor]) -> Tensor:
+        return self.team.logits(obs)[self.rows]
+
+
+class NoTeam:
+    """The adversary side of a cooperative scenario, which has none: no agents, no outputs."""
+
+    outputs_actions = False
+
+    def __init__(self, act_dim: int) -> None:
+        self.agents: list[str] = []
+        self.act_dim = act_dim
+
+    def logits(self, obs: dict[str, Tensor]) -> Tensor:
+        first = next(iter(obs.values()))
+        return first.new_zeros(0, first.shape[0], self.act_dim)
+
+
 def team_policy(checkpoint: Checkpoint, side: str = "all", dtype: torch.dtype = torch.float32,
                 device: str | torch.device = "cpu") -> TeamPolicy | OnnxTeam:
     """The team of any checkpoint: stacked weights (ours, imported plain MLPs, the baselines) as a TeamPolicy,
@@ -133,4 +162,4 @@ def load_policy(path: str | Path, side: str = "all", dtype: torch.dtype = torch.
     return team_policy(load_checkpoint(path), side, dtype, device)
 
 
-__all__ = ["SIDES", "ActingTeam", "Lineup", "Team", "TeamPolicy", "load_policy", "team_policy"]
+__all__ = ["SIDES", "ActingTeam", "Lineup", "NoTeam", "Seated", "Team", "TeamPolicy", "load_policy", "team_policy"]

@@ -4,7 +4,8 @@ A cell is one (normal checkpoint, adversary checkpoint) pair of one scenario, ev
 `settings.count` fixed configurations (`tournaments.evaluation`). Cells are independent cached jobs
 (`tournaments.caching`, `tournaments.scheduling`). `run` is the whole tournament, as `arena crossplay` runs it:
 `episodes.parquet` is tidy, one row per cell and configuration, `matrix.csv` holds the per-cell means and
-`run.json` the provenance.
+`run.json` the provenance. How a cell seats its two checkpoints, in a mixed scenario and in a cooperative one
+(partner cross-play), is `tournaments.seating`'s.
 """
 
 from __future__ import annotations
@@ -25,12 +26,14 @@ from agents.teams import team_policy
 from arena.configs import load
 from arena.files import check_directory, relative_path, write_csv, write_json, write_parquet
 from arena.locks import output_folder
+from arena.scenarios import get
 from tournaments import population
 from tournaments.caching import cached, code_version
 from tournaments.evaluation import EvaluationSettings, evaluate
 from tournaments.population import Member
 from tournaments.provenance import provenance
 from tournaments.scheduling import Execution, Job, run_jobs
+from tournaments.seating import partner_side, seated_teams, seatings
 
 EPISODE_COLUMNS = ["env", "normal_checkpoint", "normal_algo", "adversary_checkpoint", "adversary_algo", "config",
                    "normal_reward", "adversary_reward", "normal_sha256", "adversary_sha256"]
@@ -68,12 +71,14 @@ def cell_key(cell: Cell, settings: EvaluationSettings) -> dict[str, Any]:
 
 
 def play_cell(key: dict[str, Any], normal: Checkpoint, adversary: Checkpoint) -> dict[str, np.ndarray]:
-    """The cached job: one cell's episode returns (arrays over configurations)."""
+    """The cached job: one cell's episode returns (arrays over configurations), the mean over its seatings."""
     settings = EvaluationSettings(**{k: v for k, v in key["settings"].items() if k != "block"})
-    dtype = getattr(torch, settings.dtype)
-    returns = evaluate(key["scenario"], team_policy(normal, "normal", dtype, settings.device),
-                       team_policy(adversary, "adversary", dtype, settings.device), settings)
-    return {"config": returns.config, "normal_reward": returns.normal, "adversary_reward": returns.adversary}
+    dtype, spec = getattr(torch, settings.dtype), get(key["scenario"])
+    first = team_policy(normal, "normal", dtype, settings.device)
+    second = team_policy(adversary, partner_side(spec), dtype, settings.device)
+    played = [evaluate(spec.name, *seated_teams(spec, seating, first, second), settings) for seating in seatings(spec)]
+    return {"config": played[0].config, "normal_reward": np.mean([r.normal for r in played], 0),
+            "adversary_reward": np.mean([r.adversary for r in played], 0)}
 
 
 def cell_jobs(cells: Iterable[Cell], settings: EvaluationSettings, cache: str | Path) -> list[Job[CellId]]:
@@ -86,7 +91,8 @@ def episode_columns(cell: Cell, result: Mapping[str, np.ndarray]) -> dict[str, A
     """One cell's episodes as columns of the tidy episodes table (EPISODE_COLUMNS)."""
     return {"env": cell.scenario,
             "normal_checkpoint": cell.normal.label, "normal_algo": cell.normal.algorithm("normal"),
-            "adversary_checkpoint": cell.adversary.label, "adversary_algo": cell.adversary.algorithm("adversary"),
+            "adversary_checkpoint": cell.adversary.label,
+            "adversary_algo": cell.adversary.algorithm(partner_side(get(cell.scenario))),
             "config": result["config"], "normal_reward": result["normal_reward"],
             "adversary_reward": result["adversary_reward"],
             "normal_sha256": cell.normal.sha256, "adversary_sha256": cell.adversary.sha256}
@@ -183,7 +189,7 @@ def run(scenarios: Sequence[str], paths: Sequence[str | Path], settings: Evaluat
                               wall_time_s=round(time.perf_counter() - started, 3), cache=relative_path(execution.cache),
                               population=[{"checkpoint": m.label, "scenario": m.scenario, "sha256": m.sha256,
                                            "normal_algo": m.algorithm("normal"),
-                                           "adversary_algo": m.algorithm("adversary")}
+                                           "adversary_algo": m.algorithm(partner_side(get(m.scenario)))}
                                           for ms in teams.values() for m in ms]),
                    out / "run.json")
     return Outcome(out, matrix, algorithm_table(matrix), len(cells), cached)
