@@ -18,6 +18,11 @@ actors act, and only the disruptor's agents are stored and updated. `run` is a w
 victim against every seed, as cached jobs, and the tables, checkpoints and run.json it writes. The jobs not in
 the cache train as batches (`Disruptors`: every disruptor of a scenario and network size, up to
 `Execution.batch` per process, the victims stacked one per run), each disruptor's results its lone run's.
+
+Which agents a disruptor plays is `tournaments.seating.disrupted_seats`: the adversary team in a mixed scenario;
+in a cooperative one (no adversary) one member of the team, each seat in turn, a disruptor run per seat, against
+the victim's other members, frozen. Its reward is minus the team's reward, the mean over every seat, its own
+included, as the evaluation scores the team.
 """
 
 from __future__ import annotations
@@ -50,6 +55,7 @@ from tournaments.evaluation import EpisodeReturns, EvaluationSettings, evaluate
 from tournaments.population import Member
 from tournaments.provenance import provenance
 from tournaments.scheduling import Execution, Job, ProgressWatch, run_job_batches
+from tournaments.seating import disrupted_seats, disruption_teams, seat_folder
 
 CURVE_COLUMNS = ["episode", "normal_reward", "adversary_reward", "configs", "update_rounds", "wall_time_s"]
 
@@ -116,15 +122,19 @@ def zero_sum(env: BatchedEnv, rewards: Mapping[str, Tensor], learners: int) -> T
 
 
 class Disruptors(Rollout):
-    """K disruptor runs as one batch (`agents.rollout.Rollout`): each a rollout of the adversary side with DDPG
-    against its own frozen victim's normal team, the victims stacked one per run. The victims must share the
+    """K disruptor runs as one batch (`agents.rollout.Rollout`): each a rollout of the disruptor's `agents`
+    (default: the scenario's first `disrupted_seats`, in a mixed scenario its adversary team) with DDPG against
+    its own frozen victim's other normal agents, the victims stacked one per run. The victims must share the
     scenario and network size."""
 
-    def __init__(self, victims: Sequence[Checkpoint], seeds: Sequence[int], settings: DisruptSettings) -> None:
+    def __init__(self, victims: Sequence[Checkpoint], seeds: Sequence[int], settings: DisruptSettings,
+                 agents: Sequence[str] | None = None) -> None:
         spec = victims[0].spec
-        learners = len(spec.adversary_team)
-        self.victims = [TeamPolicy(victim, "normal", device=settings.device) for victim in victims]
-        super().__init__(spec, [dict.fromkeys(spec.adversary_team, "ddpg")] * len(victims),
+        agents = tuple(agents) if agents is not None else disrupted_seats(spec)[0]
+        learners = len(agents)
+        frozen = [agent for agent in spec.normal_team if agent not in agents]
+        self.victims = [TeamPolicy(victim, "normal", device=settings.device, only=frozen) for victim in victims]
+        super().__init__(spec, [dict.fromkeys(agents, "ddpg")] * len(victims),
                          [replace(settings.hp, hidden=victim.hidden) for victim in victims],  # one size per victim
                          list(seeds), settings.num_envs, settings.profile, settings.device, frozen=self.victims,
                          deterministic_frozen=settings.deterministic,
@@ -133,24 +143,26 @@ class Disruptors(Rollout):
         self.teams = [LearnerTeam(self.learner, run) for run in range(len(victims))]
 
     def evaluate(self, run: int, count: int) -> EpisodeReturns:
-        return evaluate(self.spec.name, self.victims[run], self.teams[run], self.settings.evaluation(count))
+        return evaluate(self.spec.name, *disruption_teams(self.spec, self.victims[run], self.teams[run]),
+                        self.settings.evaluation(count))
 
     def checkpoint_meta(self, run: int, wall_time: float) -> dict[str, Any]:
         victim = self.victim_checkpoints[run]
         algorithms = {agent.name: agent.algorithm for agent in victim.agents}
         algorithms.update(dict.fromkeys(self.learned, "ddpg"))
         origin = {"disruptor": {"victim_sha256": victim.sha256, "victim_checkpoint": str(victim.path),
-                                "victim_algo": victim.algorithm("normal"), "settings": self.settings.as_dict()}}
+                                "victim_algo": victim.algorithm("normal"), "agents": self.learned,
+                                "settings": self.settings.as_dict()}}
         meta = checkpoint_meta(self.spec, self.settings.profile, algorithms, victim.hidden,
                                self.learner.hps[run].as_dict(), origin, self.episodes, self.seeds[run], wall_time)
         imported = {agent: record for agent, record in victim.meta.get("imported", {}).items()
-                    if agent in self.spec.normal_team}  # an imported victim's labels and outputs stay with it
+                    if agent in self.victims[run].agents}  # an imported victim's labels and outputs stay with it
         return {**meta, "imported": imported} if imported else meta
 
     def actor_tensors(self, run: int) -> dict[str, Tensor]:
         """A complete checkpoint: the victim's normal actors as they were and the disruptor's actors."""
         tensors = {name: tensor for name, tensor in self.victim_checkpoints[run].tensors.items()
-                   if name.split(".")[1] in self.spec.normal_team}
+                   if name.split(".")[1] in self.victims[run].agents}
         return {**tensors, **self.learner.actor_tensors(run)}
 
 
@@ -179,7 +191,8 @@ def train_disruptors(keys: Sequence[dict[str, Any]], victims: Sequence[Checkpoin
     """Disruptor runs of one scenario, settings and network size trained as one batch (`Disruptors`), each
     run's result that of `train_disruptor` alone."""
     settings = DisruptSettings.from_dict(keys[0]["settings"])
-    return train_frozen_runs(Disruptors(victims, [key["seed"] for key in keys], settings), settings, progress)
+    runs = Disruptors(victims, [key["seed"] for key in keys], settings, keys[0]["agents"])
+    return train_frozen_runs(runs, settings, progress)
 
 
 class FrozenRuns(Protocol):
@@ -262,10 +275,13 @@ def train_frozen_runs(runs: FrozenRuns, settings: DisruptSettings,
 # ---- runs over a population -------------------------------------------------------------------------------
 
 
-def run_key(victim: Member, seed: int, settings: DisruptSettings) -> dict[str, Any]:
-    """What determines a disruptor run, and so its cache entry."""
+def run_key(victim: Member, seed: int, settings: DisruptSettings, agents: Sequence[str] | None = None
+            ) -> dict[str, Any]:
+    """What determines a disruptor run, and so its cache entry; `agents`: the disruptor's (default: the
+    scenario's first `disrupted_seats`)."""
+    agents = agents if agents is not None else disrupted_seats(victim.checkpoint.spec)[0]
     return {"job": "disruptor", "scenario": victim.scenario, "victim_sha256": victim.sha256, "seed": seed,
-            "configs_sha256": load(victim.scenario).sha256, "settings": settings.as_dict(),
+            "agents": list(agents), "configs_sha256": load(victim.scenario).sha256, "settings": settings.as_dict(),
             "code_version": code_version()}
 
 
@@ -273,6 +289,7 @@ class RunId(NamedTuple):
     scenario: str
     victim: str  # the label of the victim's checkpoint in the population
     seed: int  # the disruptor's seed
+    agents: tuple[str, ...]  # the disruptor's agents (`tournaments.seating.disrupted_seats`)
 
 
 def disruptor_jobs(victims: list[Member], seeds: Sequence[int], settings: DisruptSettings, cache: str | Path,
@@ -281,16 +298,19 @@ def disruptor_jobs(victims: list[Member], seeds: Sequence[int], settings: Disrup
     function = cached(train_disruptor, cache, ignore=["victim", "progress"])
     jobs = []
     for victim in victims:
-        for seed in seeds:
-            run_id = RunId(victim.scenario, victim.label, seed)
-            jobs.append(Job(run_id, function, {"key": run_key(victim, seed, settings), "victim": victim.checkpoint,
-                                               "progress": progress(run_id) if progress else None}))
+        for agents in disrupted_seats(victim.checkpoint.spec):
+            for seed in seeds:
+                run_id = RunId(victim.scenario, victim.label, seed, agents)
+                jobs.append(Job(run_id, function, {"key": run_key(victim, seed, settings, agents),
+                                                   "victim": victim.checkpoint,
+                                                   "progress": progress(run_id) if progress else None}))
     return jobs
 
 
-def batch_group(job: Job[RunId]) -> tuple[str, tuple[int, ...]]:
-    """The disruptors that can train as one batch: those of a scenario against victims of one network size."""
-    return job.id.scenario, tuple(job.kwargs["victim"].hidden)
+def batch_group(job: Job[RunId]) -> tuple[str, tuple[str, ...], tuple[int, ...]]:
+    """The disruptors that can train as one batch: those of a scenario and seat against victims of one network
+    size."""
+    return job.id.scenario, job.id.agents, tuple(job.kwargs["victim"].hidden)
 
 
 def curves_table(victims: Mapping[RunId, Member], results: Mapping[RunId, Any]) -> pd.DataFrame:
@@ -303,6 +323,7 @@ def curves_table(victims: Mapping[RunId, Member], results: Mapping[RunId, Any]) 
         frame.insert(2, "victim_algo", victim.algorithm("normal"))
         frame.insert(3, "disruptor_seed", run_id.seed)
         frame.insert(4, "victim_sha256", victim.sha256)
+        frame.insert(5, "disruptor_agents", "+".join(run_id.agents))
         frames.append(frame)
     return pd.concat(frames, ignore_index=True)
 
@@ -314,7 +335,7 @@ def final_tables(victims: Mapping[RunId, Member], results: Mapping[RunId, Any]) 
     for run_id, result in results.items():
         victim = victims[run_id]
         ids = {"env": victim.scenario, "victim_checkpoint": victim.label, "victim_algo": victim.algorithm("normal"),
-               "disruptor_seed": run_id.seed}
+               "disruptor_seed": run_id.seed, "disruptor_agents": "+".join(run_id.agents)}
         curve, final = result["curve"], result["final"]
         summary.append({**ids, "victim_sha256": victim.sha256, "episodes": result["episodes"],
                         "converged_early": result["converged"], "initial_normal_reward": curve["normal_reward"][0],
@@ -331,9 +352,10 @@ def write_disruptor(directory: Path, result: dict[str, Any]) -> None:
                      result["meta"])
 
 
-def disruptor_folder(victim: Member, seed: int) -> Path:
+def disruptor_folder(victim: Member, run_id: RunId) -> Path:
     """Where a disruptor's checkpoint goes below the output folder."""
-    return Path("disruptors") / victim.scenario / f"{victim.algorithm('normal')}-{victim.sha256[:12]}" / f"seed-{seed}"
+    return (Path("disruptors") / victim.scenario / f"{victim.algorithm('normal')}-{victim.sha256[:12]}"
+            / seat_folder(victim.checkpoint.spec, run_id.agents) / f"seed-{run_id.seed}")
 
 
 @dataclass(frozen=True)
@@ -420,7 +442,7 @@ def run(victim: str, paths: Sequence[str | Path], seeds: Sequence[int], settings
         write_csv(summary, out / "final.csv")
         write_csv(final_episodes, out / "final_episodes.csv")
         for run_id, result in results.items():
-            write_disruptor(out / disruptor_folder(by_id[run_id], run_id.seed), result)
+            write_disruptor(out / disruptor_folder(by_id[run_id], run_id), result)
         write_json(provenance(sorted({m.scenario for m in victims}), settings=settings.as_dict(), runs=len(results),
                               cached=done.cached, wall_time_s=round(time.perf_counter() - started, 3),
                               cache=relative_path(execution.cache),
