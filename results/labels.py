@@ -50,8 +50,11 @@ def algorithm_label(name: str) -> str:
 
 
 def scenario_label(name: str) -> str:
-    """'keep-away' -> 'Keep-away' etc.; an unknown scenario as given."""
-    return SCENARIO_LABELS.get(name, name)
+    """'keep-away' -> 'Keep-away' etc., the engine's other scenarios by their titles ('Cooperative
+    navigation'); an unknown scenario as given."""
+    from arena.scenarios import SCENARIOS as ENGINE
+
+    return SCENARIO_LABELS.get(name) or (ENGINE[name].title if name in ENGINE else name)
 
 
 def _ordered(names: Iterable[str], known: list[str]) -> list[str]:

@@ -25,6 +25,7 @@ CURVES = "curves.csv"
 FINAL = "final.csv"
 TRAINING_CURVE = "curve.csv"
 MATRIX = "matrix.csv"  # a cross-play run's per-cell means
+SEAT = "disruptor_agents"  # the agents a disruptor played: the adversary, or one seat of a cooperative team
 RUN = "run.json"
 # settings that must agree between combined cross-play runs, or their numbers mean different things
 COMPARABLE = ("deterministic", "noise_seed", "profile")
@@ -167,6 +168,15 @@ def mixed_runs(runs: list[dict[str, Any]]) -> list[str]:
     return problems
 
 
+def _seat(frame: pd.DataFrame) -> list[str]:
+    """The column that tells a victim's disruptors apart by seat (a cooperative team has one per member), where
+    the runs have it (those written before it existed had one disruptor per victim and seed)."""
+    if SEAT in frame.columns:
+        frame[SEAT] = frame[SEAT].fillna("")
+        return [SEAT]
+    return []
+
+
 def load_results(paths: list[Path], allow_mixed: bool = False) -> Results:
     """Every run under `paths`, combined by kind; ReportError naming the file on bad input, and naming the runs
     if they were made by different code versions or on different configuration sets (unless `allow_mixed`)."""
@@ -216,11 +226,13 @@ def load_results(paths: list[Path], allow_mixed: bool = False) -> Results:
         results.episodes = combined.drop_duplicates(["env", "normal_sha256", "adversary_sha256", "config"],
                                                     ignore_index=True).astype(dict.fromkeys(LABELS, "category"))
     if curves:
-        results.curves = pd.concat(curves, ignore_index=True).drop_duplicates(
-            ["env", "victim_sha256", "disruptor_seed", "episode"], ignore_index=True)
+        frame = pd.concat(curves, ignore_index=True)
+        results.curves = frame.drop_duplicates(["env", "victim_sha256", "disruptor_seed", *_seat(frame), "episode"],
+                                               ignore_index=True)
     if finals:
-        results.final = pd.concat(finals, ignore_index=True).drop_duplicates(
-            ["env", "victim_sha256", "disruptor_seed"], ignore_index=True)
+        frame = pd.concat(finals, ignore_index=True)
+        results.final = frame.drop_duplicates(["env", "victim_sha256", "disruptor_seed", *_seat(frame)],
+                                              ignore_index=True)
     if training:
         results.training = pd.concat(training, ignore_index=True)
     if stress:  # a result that appears twice (the same threat, strength, teams and configuration) counts once

@@ -19,6 +19,7 @@ import pandas as pd
 from arena.errors import SettingsError
 from arena.files import check_directory, relative_path, write_json, write_text
 from arena.locks import output_folder
+from arena.scenarios import SCENARIOS
 from arena.settings import setting
 from results import alpha_sensitivity, claims, figures, tables
 from results.aggregates import aggregates
@@ -34,6 +35,7 @@ from results.stress import areas, robustness_curves
 from tournaments.evaluation import EvaluationSettings
 from tournaments.population import label_path
 from tournaments.provenance import provenance
+from tournaments.seating import cooperative
 
 PACKAGES = ("arena", "torch", "numpy", "pandas", "scipy", "matplotlib", "joblib", "mpe2", "pettingzoo")
 
@@ -115,6 +117,11 @@ class Report:
         self.sections.append(f"### {title}\n\n![{title}]({png.name})\n\n{caption} ([PDF]({pdf.name}))\n")
 
 
+def cooperative_scenario(env: str) -> bool:
+    """Whether `env` is one of the engine's cooperative scenarios (a result of an unknown one is not)."""
+    return env in SCENARIOS and cooperative(SCENARIOS[env])
+
+
 def crossplay_section(report: Report, episodes: pd.DataFrame, scenarios: Mapping[str, ScenarioRuns]) -> None:
     report.sections.append("## Cross-play (Figure 2)\n")
     pairs = report.settings.pairs
@@ -123,6 +130,16 @@ def crossplay_section(report: Report, episodes: pd.DataFrame, scenarios: Mapping
     report.table("crossplay_matrix", "Mean normal-team return per algorithm pair",
                  tables.display(matrix, {"normal_reward": "Normal return [95% CI]"}, counts), matrix,
                  f"Over {pairs} pairs of a normal and an adversary run; see the rules below.")
+    teamwork = [env for env in scenario_order(episodes["env"].unique()) if cooperative_scenario(env)]
+    if teamwork:
+        report.sections.append(
+            f"{', '.join(map(scenario_label, teamwork))}: cooperative (no adversary), so its cross-play is partner "
+            "cross-play. A cell's \"normal\" checkpoint A is the team and its \"adversary\" checkpoint B the "
+            "partner: B's agent takes one seat and A's agents the others, each seat in turn, and the cell scores "
+            "the team's mean return over those seatings (both labelled by their normal team's algorithm; there "
+            "is no adversary return). A co-trained pair is a team as it trained, so the self-play table's "
+            "difference is what a partner from another run costs the team; the normalised scores are the same "
+            "min-max as the other scenarios' (1: the best pairing of algorithms, 0: the worst).\n")
     played = tables.self_play(scenarios)
     if len(played):
         report.table("self_play", "Self-play: co-trained pairs against cross-run pairs",
@@ -252,12 +269,22 @@ def write_ratings(paths: list[Path], out: Path, settings: RatingSettings | None 
 def disruption_section(report: Report, curves: pd.DataFrame | None, final: pd.DataFrame | None) -> None:
     report.sections.append("## Disruptive adversaries (Figure 3)\n")
     if final is not None:
-        robustness = tables.disruption_robustness(final)
+        robustness, by_seat = tables.disruption_robustness(final), tables.disruption_by_seat(final)
+        seats = (" A cooperative team's victims had a disruptor per seat; each victim and disruptor seed counts "
+                 "the mean over its seats." if len(by_seat) else "")
         report.table("disruption", "Normal-team return under disruption",
                      tables.display(robustness, {"initial": "Episode 0 [95% CI]", "final": "Final [95% CI]",
                                                  "gap": "Gap [95% CI]"},
                                     ["victim_seeds", "disruptor_seeds", "episodes"]), robustness,
-                     "Before disruptor training, at its end (all 2500 configurations), and the drop between.")
+                     "Before disruptor training, at its end (all 2500 configurations), and the drop between." + seats)
+        if len(by_seat):
+            shown = tables.display(by_seat, {"initial": "Episode 0 [95% CI]", "final": "Final [95% CI]",
+                                             "gap": "Gap [95% CI]"}, ["victim_seeds", "disruptor_seeds", "episodes"])
+            shown.insert(1, "Replaced seat", by_seat["seat"])
+            report.table("disruption_by_seat", "Cooperative teams: one member replaced by a disruptor, per seat",
+                         shown, by_seat, "The disruptor takes the seat's agent and learns on minus the team's "
+                         "reward against the victim's other members, frozen; the lowest final return is the "
+                         "team's weakest seat.")
     if curves is not None:
         bands = tables.curve_bands(curves)
         report.figure(figures.figure3(bands, report.out / "figure3"), "Figure 3: against disruptive adversaries",

@@ -19,7 +19,7 @@ import pandas as pd
 
 from arena.errors import SettingsError
 from results.labels import BASELINES
-from results.loading import ReportError
+from results.loading import SEAT, ReportError
 from results.statistics import Cell, Estimate, RunDesign, run_mean
 
 PAIRS = ("cross-run", "co-trained", "all")
@@ -107,7 +107,13 @@ def by_scenario(episodes: pd.DataFrame, pairs: str = "cross-run") -> dict[str, S
 
 def victim_cells(runs: pd.DataFrame, value: str) -> tuple[dict[str, Cell], RunDesign]:
     """Disruption results as cells: per victim algorithm, (victims, disruptor seeds) of `value` (NaN where a
-    run is missing), and the design that deletes victims within their algorithm, the seeds nested in them."""
+    run is missing; the mean over a cooperative victim's seats), and the design that deletes victims within
+    their algorithm, the seeds nested in them."""
+    if SEAT in runs.columns:  # a cooperative victim has a disruptor per seat: a seed's result is their mean
+        if runs.duplicated(["victim_sha256", "disruptor_seed", SEAT]).any():
+            raise ReportError("duplicate results for the same victim, disruptor seed and seat")
+        runs = runs.groupby(["victim_sha256", "disruptor_seed"], as_index=False, observed=True).agg(
+            **{value: (value, "mean"), "victim_algo": ("victim_algo", "first")})
     victims = sorted(runs["victim_sha256"].unique())
     seeds = sorted(runs["disruptor_seed"].unique())
     algo_of = runs.drop_duplicates("victim_sha256").set_index("victim_sha256")["victim_algo"]

@@ -19,7 +19,7 @@ import pandas as pd
 
 from arena.files import write_csv, write_text
 from results.labels import BASELINES, algorithm_label, algorithm_order, scenario_label, scenario_order
-from results.loading import ReportError
+from results.loading import SEAT, ReportError
 from results.runs import ScenarioRuns, victim_cells
 from results.statistics import (
     CONFIDENCE,
@@ -180,6 +180,22 @@ def disruption_robustness(final: pd.DataFrame) -> pd.DataFrame:
                           "episodes": int(own["episodes"].max())})
             rows.append(entry)
     return _ordered(pd.DataFrame(rows), ["victim_algo"])
+
+
+def disruption_by_seat(final: pd.DataFrame) -> pd.DataFrame:
+    """`disruption_robustness` per seat, for the scenarios whose victims had a disruptor per seat (a cooperative
+    team, `tournaments.seating`): each seat's runs alone, so the weakest seat shows. Ordered by scenario, seat,
+    then victim algorithm."""
+    if SEAT not in final.columns:
+        return pd.DataFrame()
+    seated = final[final.groupby("env")[SEAT].transform("nunique") > 1]
+    frames = []
+    for env in scenario_order(seated["env"].unique()):
+        for seat in sorted(seated.loc[seated["env"] == env, SEAT].unique()):
+            frame = disruption_robustness(seated[(seated["env"] == env) & (seated[SEAT] == seat)])
+            frame.insert(1, "seat", seat)
+            frames.append(frame)
+    return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
 
 
 def curve_bands(curves: pd.DataFrame) -> pd.DataFrame:
