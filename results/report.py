@@ -325,14 +325,18 @@ def stress_section(report: Report, episodes: pd.DataFrame) -> None:
 
 
 def claims_section(report: Report, results: Results, scenarios: Mapping[str, ScenarioRuns]) -> None:
-    """The paper's findings, comparison by comparison, with their verdicts and power (`results.claims`)."""
+    """The paper's findings, comparison by comparison, with their verdicts and power (`results.claims`), on the
+    scenarios they are about: the paper's mixed ones, not the cooperative ones (a partner is no opponent)."""
     comparisons = []
     margins = report.margins
+    scenarios = {env: games for env, games in scenarios.items() if not cooperative_scenario(env)}
+    final, curves = ([None if frame is None else frame[~frame["env"].astype(str).map(cooperative_scenario)]
+                      for frame in (results.final, results.curves)])
     if scenarios:
         comparisons += (claims.figure2(scenarios, margins) + claims.maddpg_over_ddpg(scenarios, margins)
                         + claims.beats_random(scenarios, margins))
-    if results.final is not None and results.curves is not None:
-        comparisons += claims.figure3(results.final, results.curves, margins)
+    if final is not None and curves is not None and len(final) and len(curves):
+        comparisons += claims.figure3(final, curves, margins)
     if not comparisons:
         return
     report.sections.append("## The paper's findings, claim by claim\n")
@@ -342,7 +346,7 @@ def claims_section(report: Report, results: Results, scenarios: Mapping[str, Sce
     report.table("claims", "Verdicts", shown, decided,
                  "Holds: every comparison holds. Fails: Holm's procedure over the comparisons rejects one. "
                  "Equivalent: every comparison is. See the rules below.")
-    rooms = claims.room(scenarios, results.final)
+    rooms = claims.room(scenarios, final)
     table = claims.comparison_table(comparisons, rooms)
     shown = tables.display(table, {"difference": "Difference [95% CI]"}, []).assign(
         Finding=table["finding"], Comparison=table["comparison"], Margin=table["margin"].round(3),

@@ -224,10 +224,3 @@ def test_sized_configurations(tmp_path: Path) -> None:
         make("physical-deception", 4).reset(configs)
     with pytest.raises(ConfigSetError, match="default sizes"):
         configs.save(tmp_path / "sized.npz")
-
-
-def test_cooperative_scenarios_do_not_train() -> None:
-    from agents.training import TrainConfig
-
-    with pytest.raises(ValueError, match="cooperative-navigation is cooperative"):
-        TrainConfig("simple_spread")

@@ -179,6 +179,11 @@ def rate(episodes: pd.DataFrame, settings: RatingSettings | None = None, pairs: 
     scenarios = {}
     for env in scenario_order(episodes["env"].unique()):
         games = episodes[episodes["env"] == env]
+        if games["adversary_reward"].isna().all():  # a cooperative scenario's partner cross-play: one role only
+            rows += [{"env": env, "level": level, "rating": name, "role": role,
+                      "note": "not defined: no adversary returns (a cooperative scenario has one role)"}
+                     for level in LEVELS for name in RATINGS for role in ROLES]
+            continue
         scenarios[env] = ScenarioRuns(games, pairs)
         data = GameData(scenarios[env], ScenarioRuns(games, pairs, value="adversary_reward"), settings.blocks)
         for level in LEVELS:
