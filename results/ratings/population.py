@@ -142,8 +142,9 @@ def exploitability(table: pd.DataFrame, final: pd.DataFrame) -> pd.DataFrame:
                                                                                           role="normal"))
     found = pd.concat([algorithm, team], ignore_index=True).astype({"entity": str, "env": str})
     keys = ["env", "level", "role", "entity"]
-    merged = table.drop(columns=["exploitability", "exploitability_low", "exploitability_high"]).merge(
-        found, on=keys, how="left")
+    # a table of "not defined" rows only (a cooperative scenario's) has no entity, read as a float column
+    merged = table.drop(columns=["exploitability", "exploitability_low", "exploitability_high"]).astype(
+        {"entity": object}).merge(found, on=keys, how="left")
     return merged[COLUMNS]
 
 
