@@ -17,7 +17,7 @@ from agents.learner import Hyperparameters
 from agents.teams import TeamPolicy
 from arena.envs import make
 from arena.scenarios import NAMES, get, parse_list
-from tests.test_cli_tournaments import TINY_DISRUPT, arena
+from tests.test_cli_tournaments import arena
 from tournaments.crossplay import cell_key, plan, play_cell
 from tournaments.disruption import Disruptors, DisruptSettings
 from tournaments.evaluation import EvaluationSettings
@@ -27,10 +27,11 @@ from tournaments.seating import disrupted_seats, seatings
 
 SCENARIO = "cooperative-navigation"
 AGENTS = ["agent_0", "agent_1", "agent_2"]
-# a few hundred episodes of a tiny run: enough update rounds (about 75) for the actors to move off their
-# initialisation, cheap enough for CI
-TINY_TRAIN = ["--episodes", "300", "--num-envs", "50", "--learning-starts", "3000", "--batch-size", "64",
-              "--buffer-size", "20000", "--log-every", "100", "--save-every", "300"]
+# a tiny run of a few hundred episodes: 30 update rounds move the actors off their initialisation
+TINY_TRAIN = ["--episodes", "200", "--num-envs", "50", "--learning-starts", "2000", "--batch-size", "64",
+              "--buffer-size", "10000", "--log-every", "100", "--save-every", "200"]
+TINY_DISRUPT = ["--episodes", "50", "--eval-every", "50", "--configs", "100", "--num-envs", "50",
+                "--learning-starts", "500", "--batch-size", "64", "--buffer-size", "10000"]
 FLOAT64_ATOL = 1e-6  # as tests/test_reference_evaluation.py: float64 kernels differ in the last bits only
 
 
@@ -63,7 +64,7 @@ def test_a_partner_cell_is_the_mean_over_seats_on_mpe2(teams) -> None:
     """Cell (A, B): B's agent in each seat in turn, A's in the others, the team's return averaged over the three
     seatings; checked against mpe2's own env with the two checkpoints' actors as separate teams."""
     team, partner = load_population([teams / "maddpg", teams / "m3ddpg"])
-    settings = EvaluationSettings(count=8, dtype="float64")
+    settings = EvaluationSettings(count=4, dtype="float64")
     cell = next(c for c in plan({SCENARIO: [team, partner]}) if c.normal is team and c.adversary is partner)
     played = play_cell(cell_key(cell, settings), team.checkpoint, partner.checkpoint)
     assert [s.second for s in seatings(get(SCENARIO))] == [(a,) for a in AGENTS]
@@ -73,7 +74,7 @@ def test_a_partner_cell_is_the_mean_over_seats_on_mpe2(teams) -> None:
         for seat in AGENTS:
             others = TeamPolicy(team.checkpoint, "normal", torch.float64, only=[a for a in AGENTS if a != seat])
             newcomer = TeamPolicy(partner.checkpoint, "normal", torch.float64, only=[seat])
-            per_seat.append(reference_evaluate(SCENARIO, others, newcomer, 8).normal)
+            per_seat.append(reference_evaluate(SCENARIO, others, newcomer, 4).normal)
     np.testing.assert_allclose(played["normal_reward"], np.mean(per_seat, 0), rtol=0, atol=FLOAT64_ATOL)
     assert np.isnan(played["adversary_reward"]).all()
     # the seats differ, so the mean is not any one seating's
@@ -102,10 +103,10 @@ def test_a_disruptor_takes_one_seat_and_learns_on_minus_the_teams_reward(teams) 
     assert not torch.equal(tensors["actor.agent_1.0.weight"], victim.tensors["actor.agent_1.0.weight"])
 
 
-def test_crossplay_and_disrupt_on_the_cli_and_their_report(teams, tmp_path) -> None:
+def test_crossplay_disrupt_and_report_on_the_cli(teams, tmp_path) -> None:
     out, cache = tmp_path / "crossplay", tmp_path / "cache"
     done = arena("crossplay", "--envs", SCENARIO, "--population", str(teams), "--configs", "40", "--out", str(out),
-                 "--cache", str(cache))
+                 "--cache", str(cache), "--no-report")
     assert done.returncode == 0, done.stderr
     assert "4 cells (0 from the cache)" in done.stdout
     episodes = pd.read_parquet(out / "episodes.parquet")
@@ -114,24 +115,30 @@ def test_crossplay_and_disrupt_on_the_cli_and_their_report(teams, tmp_path) -> N
     assert pairs == {(a, b) for a in ("maddpg", "m3ddpg") for b in ("maddpg", "m3ddpg")}
     assert {m["adversary_algo"] for m in json.loads((out / "run.json").read_text())["population"]} == {
         "maddpg", "m3ddpg"}
-    report = (out / "report" / "REPORT.md").read_text()
-    assert "Cooperative navigation: cooperative (no adversary), so its cross-play is partner cross-play" in report
 
     disrupted = tmp_path / "disrupt"
     done = arena("disrupt", "--victim", str(teams / "m3ddpg"), "--seeds", "0", "--out", str(disrupted),
-                 "--cache", str(cache), *TINY_DISRUPT)
+                 "--cache", str(cache), "--no-report", *TINY_DISRUPT)
     assert done.returncode == 0, done.stderr
     final = pd.read_csv(disrupted / "final.csv")
     assert sorted(final.disruptor_agents) == AGENTS and set(final.final_configs) == {2500}
     curves = pd.read_csv(disrupted / "curves.csv")
-    assert sorted(curves[curves.disruptor_agents == "agent_2"].episode) == [0, 100, 200, 300]
-    folders = sorted(p.parent.name for p in (disrupted / "disruptors" / SCENARIO).rglob("seed-0"))
-    assert folders == [f"seat-{a}" for a in AGENTS]
-    for folder in (disrupted / "disruptors" / SCENARIO).rglob("seed-0"):
+    assert sorted(curves[curves.disruptor_agents == "agent_2"].episode) == [0, 50]
+    folders = sorted((disrupted / "disruptors" / SCENARIO).rglob("seed-0"))
+    assert [folder.parent.name for folder in folders] == [f"seat-{a}" for a in AGENTS]
+    for folder in folders:
         assert load_checkpoint(folder).meta["disruptor"]["agents"] == [folder.parent.name.removeprefix("seat-")]
-    report = (disrupted / "report" / "REPORT.md").read_text()
+
+    done = arena("report", str(out), str(disrupted), "--out", str(tmp_path / "report"))
+    assert done.returncode == 0, done.stderr
+    report = (tmp_path / "report" / "REPORT.md").read_text()
+    assert "Cooperative navigation: cooperative (no adversary), so its cross-play is partner cross-play" in report
+    assert "not defined: no adversary returns" in report  # the two-role ratings need an adversary
+    assert "The paper's findings" not in report  # they are about opponents, not partners
     assert "one member replaced by a disruptor, per seat" in report
-    by_seat = pd.read_csv(disrupted / "report" / "disruption_by_seat.csv")
+    by_seat = pd.read_csv(tmp_path / "report" / "disruption_by_seat.csv")
     assert list(by_seat.seat) == AGENTS
-    overall = pd.read_csv(disrupted / "report" / "disruption.csv")
+    np.testing.assert_allclose(by_seat.final, final.set_index("disruptor_agents").final_normal_reward[AGENTS],
+                               rtol=1e-12)
+    overall = pd.read_csv(tmp_path / "report" / "disruption.csv")
     np.testing.assert_allclose(overall.final.iloc[0], final.final_normal_reward.mean(), rtol=1e-12)
