@@ -19,7 +19,6 @@ import pandas as pd
 from arena.errors import SettingsError
 from arena.files import check_directory, relative_path, write_json, write_text
 from arena.locks import output_folder
-from arena.scenarios import SCENARIOS
 from arena.settings import setting
 from results import alpha_sensitivity, claims, figures, tables
 from results.aggregates import aggregates
@@ -35,7 +34,7 @@ from results.stress import areas, robustness_curves
 from tournaments.evaluation import EvaluationSettings
 from tournaments.population import label_path
 from tournaments.provenance import provenance
-from tournaments.seating import cooperative
+from tournaments.seating import cooperative_scenario
 
 PACKAGES = ("arena", "torch", "numpy", "pandas", "scipy", "matplotlib", "joblib", "mpe2", "pettingzoo")
 
@@ -115,11 +114,6 @@ class Report:
         png = next(path for path in paths if path.suffix == ".png")
         pdf = next(path for path in paths if path.suffix == ".pdf")
         self.sections.append(f"### {title}\n\n![{title}]({png.name})\n\n{caption} ([PDF]({pdf.name}))\n")
-
-
-def cooperative_scenario(env: str) -> bool:
-    """Whether `env` is one of the engine's cooperative scenarios (a result of an unknown one is not)."""
-    return env in SCENARIOS and cooperative(SCENARIOS[env])
 
 
 def crossplay_section(report: Report, episodes: pd.DataFrame, scenarios: Mapping[str, ScenarioRuns]) -> None:

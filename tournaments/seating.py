@@ -25,11 +25,17 @@ from dataclasses import dataclass
 
 from agents.teams import Lineup, NoTeam, Seated, Team
 from arena.errors import SettingsError
-from arena.scenarios import ScenarioSpec
+from arena.scenarios import SCENARIOS, ScenarioSpec
 
 
 def cooperative(spec: ScenarioSpec) -> bool:
     return not spec.adversary_team
+
+
+def cooperative_scenario(name: str) -> bool:
+    """Whether results of the scenario `name` come from a cooperative one of the engine's (an unknown name's do
+    not): what the report and the ratings read them as."""
+    return name in SCENARIOS and cooperative(SCENARIOS[name])
 
 
 def partner_side(spec: ScenarioSpec) -> str:
@@ -85,5 +91,5 @@ def disrupted_seats(spec: ScenarioSpec) -> list[tuple[str, ...]]:
     return [(seat,) for seat in spec.normal_team]
 
 
-__all__ = ["Seating", "cooperative", "disrupted_seats", "disruption_teams", "partner_side", "seat_folder",
-           "seated_teams", "seatings"]
+__all__ = ["Seating", "cooperative", "cooperative_scenario", "disrupted_seats", "disruption_teams", "partner_side",
+           "seat_folder", "seated_teams", "seatings"]

@@ -30,6 +30,7 @@ from results.ratings.game import LEVELS, ROLES, GameData
 from results.runs import ScenarioRuns
 from results.statistics import CONFIDENCE, RunDesign
 from results.tables import disruption_robustness, head_to_head
+from tournaments.seating import cooperative_scenario
 
 COLUMNS = ["env", "level", "rating", "role", "entity", "algo", "value", "value_low", "value_high", "rank",
            "rank_stability", "exploitability", "exploitability_low", "exploitability_high", "note"]
@@ -180,7 +181,7 @@ def rate(episodes: pd.DataFrame, settings: RatingSettings | None = None, pairs: 
     scenarios = {}
     for env in scenario_order(episodes["env"].unique()):
         games = episodes[episodes["env"] == env]
-        if games["adversary_reward"].isna().all():  # a cooperative scenario's partner cross-play: one role only
+        if cooperative_scenario(str(env)):  # partner cross-play: the partners are no adversaries to rate
             rows += [{"env": env, "level": level, "rating": name, "role": role,
                       "note": "not defined: no adversary returns (a cooperative scenario has one role)"}
                      for level in LEVELS for name in RATINGS for role in ROLES]
