@@ -30,6 +30,7 @@ from results.ratings.game import LEVELS, ROLES, GameData
 from results.runs import ScenarioRuns
 from results.statistics import CONFIDENCE, RunDesign
 from results.tables import disruption_robustness, head_to_head
+from tournaments.seating import cooperative_scenario
 
 COLUMNS = ["env", "level", "rating", "role", "entity", "algo", "value", "value_low", "value_high", "rank",
            "rank_stability", "exploitability", "exploitability_low", "exploitability_high", "note"]
@@ -142,8 +143,9 @@ def exploitability(table: pd.DataFrame, final: pd.DataFrame) -> pd.DataFrame:
                                                                                           role="normal"))
     found = pd.concat([algorithm, team], ignore_index=True).astype({"entity": str, "env": str})
     keys = ["env", "level", "role", "entity"]
-    merged = table.drop(columns=["exploitability", "exploitability_low", "exploitability_high"]).merge(
-        found, on=keys, how="left")
+    # a table of "not defined" rows only (a cooperative scenario's) has no entity, read as a float column
+    merged = table.drop(columns=["exploitability", "exploitability_low", "exploitability_high"]).astype(
+        {"entity": object}).merge(found, on=keys, how="left")
     return merged[COLUMNS]
 
 
@@ -179,6 +181,11 @@ def rate(episodes: pd.DataFrame, settings: RatingSettings | None = None, pairs: 
     scenarios = {}
     for env in scenario_order(episodes["env"].unique()):
         games = episodes[episodes["env"] == env]
+        if cooperative_scenario(str(env)):  # partner cross-play: the partners are no adversaries to rate
+            rows += [{"env": env, "level": level, "rating": name, "role": role,
+                      "note": "not defined: no adversary returns (a cooperative scenario has one role)"}
+                     for level in LEVELS for name in RATINGS for role in ROLES]
+            continue
         scenarios[env] = ScenarioRuns(games, pairs)
         data = GameData(scenarios[env], ScenarioRuns(games, pairs, value="adversary_reward"), settings.blocks)
         for level in LEVELS:
