@@ -135,6 +135,7 @@ class Seated:
             raise SettingsError(f"a team of {team.agents} cannot play the seats {list(agents)}")
         self.team, self.outputs_actions = team, team.outputs_actions
         self.agents = [team.agents[k] for k in self.rows]
+        self.discrete_agents = [agent for agent in self.agents if agent in team.discrete_agents]
 
     def logits(self, obs: dict[str, Tensor]) -> Tensor:
         return self.team.logits(obs)[self.rows]
@@ -147,6 +148,7 @@ class NoTeam:
 
     def __init__(self, act_dim: int) -> None:
         self.agents: list[str] = []
+        self.discrete_agents: list[str] = []
         self.act_dim = act_dim
 
     def logits(self, obs: dict[str, Tensor]) -> Tensor:
