@@ -122,8 +122,10 @@ class Rollout:
             per_run = [team.act({agent: obs[agent][r * worlds:(r + 1) * worlds] for agent in team.agents},
                                 self.act_generators[r], self.deterministic_frozen)
                        for r, team in enumerate(self.frozen)]
-            box = self.env(worlds).discrete_actions  # a discrete member's action k, as the env steps it
-            frozen = {agent: torch.cat([box[actions[agent]] if agent in team.discrete_agents else actions[agent]
+            env = self.env(worlds)
+            box = env.discrete_actions  # agent i's discrete action k, as the env steps it: box[i, k]
+            frozen = {agent: torch.cat([box[env.agents.index(agent), actions[agent]] if agent in team.discrete_agents
+                                        else actions[agent]
                                         for actions, team in zip(per_run, self.frozen, strict=True)])
                       for agent in per_run[0]}
         actions = self.learner.act(learner_obs, self.act_generators)

@@ -13,6 +13,17 @@ from arena.configs.reference import impose
 EnvLogger.warn_action_out_of_bound = staticmethod(lambda *args, **kwargs: None)
 
 
+# mpe2 steps world communication (its forests and food, agent by agent in Python) about 20 times slower than the
+# other scenarios: its differential rollouts compare 25 configurations, not 100, to keep the suite within CI's
+# budget; tests/test_exactness.py checks that they still hide, eat, catch and speak.
+SLOW_REFERENCE = {"world-communication": 25}
+
+
+def reference_count(name: str, default: int) -> int:
+    """How many configurations a differential test rolls out on mpe2 for scenario `name`."""
+    return min(default, SLOW_REFERENCE.get(name, default))
+
+
 def rollout(env, configs: ConfigSet, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
     """Run each configuration for actions.shape[1] steps in an mpe2 ParallelEnv, never re-synchronising.
 

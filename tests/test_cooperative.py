@@ -17,7 +17,7 @@ from agents.learner import Hyperparameters
 from agents.teams import TeamPolicy
 from arena.envs import make
 from arena.scenarios import NAMES, get, parse_list
-from tests.test_cli_tournaments import arena
+from tests.command_line import in_process
 from tournaments.crossplay import cell_key, plan, play_cell
 from tournaments.disruption import Disruptors, DisruptSettings
 from tournaments.evaluation import EvaluationSettings
@@ -40,8 +40,8 @@ def teams(tmp_path_factory):
     """Two tiny teams trained by `arena train --env cooperative-navigation`, MADDPG and M3DDPG."""
     root = tmp_path_factory.mktemp("cooperative")
     for algo, seed in (("maddpg", 0), ("m3ddpg", 1)):
-        done = arena("train", "--env", SCENARIO, "--algo", algo, "--seed", str(seed), "--out", str(root / algo),
-                     *TINY_TRAIN)
+        done = in_process("train", "--env", SCENARIO, "--algo", algo, "--seed", str(seed), "--out",
+                          str(root / algo), *TINY_TRAIN)
         assert done.returncode == 0, done.stderr
     return root
 
@@ -105,8 +105,8 @@ def test_a_disruptor_takes_one_seat_and_learns_on_minus_the_teams_reward(teams) 
 
 def test_crossplay_disrupt_and_report_on_the_cli(teams, tmp_path) -> None:
     out, cache = tmp_path / "crossplay", tmp_path / "cache"
-    done = arena("crossplay", "--envs", SCENARIO, "--population", str(teams), "--configs", "40", "--out", str(out),
-                 "--cache", str(cache), "--no-report")
+    done = in_process("crossplay", "--envs", SCENARIO, "--population", str(teams), "--configs", "40", "--out",
+                      str(out), "--cache", str(cache), "--no-report")
     assert done.returncode == 0, done.stderr
     assert "4 cells (0 from the cache)" in done.stdout
     episodes = pd.read_parquet(out / "episodes.parquet")
@@ -117,8 +117,8 @@ def test_crossplay_disrupt_and_report_on_the_cli(teams, tmp_path) -> None:
         "maddpg", "m3ddpg"}
 
     disrupted = tmp_path / "disrupt"
-    done = arena("disrupt", "--victim", str(teams / "m3ddpg"), "--seeds", "0", "--out", str(disrupted),
-                 "--cache", str(cache), "--no-report", *TINY_DISRUPT)
+    done = in_process("disrupt", "--victim", str(teams / "m3ddpg"), "--seeds", "0", "--out", str(disrupted),
+                      "--cache", str(cache), "--no-report", *TINY_DISRUPT)
     assert done.returncode == 0, done.stderr
     final = pd.read_csv(disrupted / "final.csv")
     assert sorted(final.disruptor_agents) == AGENTS and set(final.final_configs) == {2500}
@@ -129,7 +129,7 @@ def test_crossplay_disrupt_and_report_on_the_cli(teams, tmp_path) -> None:
     for folder in folders:
         assert load_checkpoint(folder).meta["disruptor"]["agents"] == [folder.parent.name.removeprefix("seat-")]
 
-    done = arena("report", str(out), str(disrupted), "--out", str(tmp_path / "report"))
+    done = in_process("report", str(out), str(disrupted), "--out", str(tmp_path / "report"))
     assert done.returncode == 0, done.stderr
     report = (tmp_path / "report" / "REPORT.md").read_text()
     assert "Cooperative navigation: cooperative (no adversary), so its cross-play is partner cross-play" in report

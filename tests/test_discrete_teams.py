@@ -142,7 +142,8 @@ def test_a_discrete_victim_is_disrupted_and_stays_discrete(imported, tmp_path) -
     logits = run.victims[0].logits(obs)
     index = (logits - torch.log(-torch.log(torch.rand(logits.shape, generator=generator))))[0].argmax(-1)
     discrete = make(SCENARIO, 3, profile="mpe-2018", continuous_actions=False)
-    torch.testing.assert_close(actions["agent_0"], discrete.discrete_actions[index], rtol=0, atol=0)
+    torch.testing.assert_close(actions["agent_0"], discrete.discrete_actions[discrete.agents.index("agent_0"), index],
+                               rtol=0, atol=0)
     assert run.run_batch(3).shape == (1, 3, 1)
     write_checkpoint(tmp_path / "disruptor", run.actor_tensors(0), run.checkpoint_meta(0, 0.0))
     written = load_checkpoint(tmp_path / "disruptor")

@@ -11,7 +11,7 @@ from arena.configs import load
 from arena.configs.reference import mpe2_env
 from arena.envs import make
 from arena.scenarios import ENGINE_NAMES, NAMES, get
-from tests.mpe2_rollout import engine_rollout, make_actions, rollout
+from tests.mpe2_rollout import engine_rollout, make_actions, reference_count, rollout
 
 NUM_CONFIGS = 100
 STEPS = 25
@@ -22,10 +22,11 @@ KINDS = ("zeros", "ones", "corners", "uniform", "out-of-box")
 @pytest.mark.parametrize("name", ENGINE_NAMES)
 def test_rollout_matches_mpe2(name: str, kind: str) -> None:
     spec = get(name)
-    configs = load(name)[:NUM_CONFIGS]
-    actions = make_actions(kind, NUM_CONFIGS, STEPS, spec.num_agents, max(spec.act_dims), seed=ENGINE_NAMES.index(name))
+    n = reference_count(name, NUM_CONFIGS)
+    configs = load(name)[:n]
+    actions = make_actions(kind, n, STEPS, spec.num_agents, max(spec.act_dims), seed=ENGINE_NAMES.index(name))
     ref_obs, ref_rewards, ref_public = rollout(mpe2_env(name), configs, actions)
-    env = make(name, NUM_CONFIGS, dtype=torch.float64)
+    env = make(name, n, dtype=torch.float64)
     obs, rewards = engine_rollout(env, configs, actions)
     # float64 torch against float64 numpy: measured within 3.4e-10 (predator-prey), where every action moved by
     # a few float64 ulps, as another CPU's kernels would round, moves a rollout by under 1e-12; so 1e-6 holds on

@@ -16,7 +16,7 @@ from arena.configs import ConfigSetError, load
 from arena.configs.reference import generate, mpe2_env
 from arena.envs import make, to_pettingzoo
 from arena.scenarios import ENGINE_NAMES, get, spec_with
-from tests.mpe2_rollout import engine_rollout, make_actions, rollout
+from tests.mpe2_rollout import engine_rollout, make_actions, reference_count, rollout
 
 NUM_CONFIGS = 100
 STEPS = 25
@@ -59,16 +59,17 @@ def assert_rollouts_match(reference: Any, env: Any, configs: Any, actions: np.nd
 @pytest.mark.parametrize("name", ENGINE_NAMES)
 def test_discrete_rollout_matches_mpe2(name: str) -> None:
     spec = get(name)
-    configs = load(name)[:NUM_CONFIGS]
-    actions = discrete_actions(NUM_CONFIGS, STEPS, spec.action_counts, seed=ENGINE_NAMES.index(name))
-    env = make(name, NUM_CONFIGS, dtype=torch.float64, continuous_actions=False)
+    n = reference_count(name, NUM_CONFIGS)
+    configs = load(name)[:n]
+    actions = discrete_actions(n, STEPS, spec.action_counts, seed=ENGINE_NAMES.index(name))
+    env = make(name, n, dtype=torch.float64, continuous_actions=False)
     assert_rollouts_match(mpe2_env(name, continuous_actions=False), env, configs, actions, f"{name} discrete")
 
 
 @pytest.mark.parametrize(("name", "parameters"), SETTINGS)
 @pytest.mark.parametrize("continuous", [True, False])
 def test_sized_rollout_matches_mpe2(name: str, parameters: dict[str, Any], continuous: bool) -> None:
-    n = 100
+    n = reference_count(name, NUM_CONFIGS)
     sizes = {key: value for key, value in parameters.items() if key != "local_ratio"}
     configs = generate(name, n, sizes=sizes)  # mpe2's reset(seed=i) at these sizes
     env = make(name, n, dtype=torch.float64, continuous_actions=continuous, **parameters)

@@ -25,7 +25,7 @@ from arena.configs.reference import mpe2_env
 from arena.envs import make
 from arena.profiles import PROFILES, get_profile
 from arena.scenarios import NAMES, get
-from tests.mpe2_rollout import engine_rollout, make_actions, rollout
+from tests.mpe2_rollout import engine_rollout, make_actions, reference_count, rollout
 
 NUM_CONFIGS = 100
 # the paper's four and the cooperative scenarios whose 2018 world the profile reproduces
@@ -88,6 +88,7 @@ def mpe_2018(monkeypatch: pytest.MonkeyPatch) -> None:
 def compare(name: str, profile, kind: str, n: int = NUM_CONFIGS) -> tuple[float, float]:
     """Largest observation and reward differences between the engine and the patched mpe2 over n rollouts."""
     spec = get(name)
+    n = reference_count(name, n)
     configs = load(name)[:n]
     actions = make_actions(kind, n, 25, spec.num_agents, max(spec.act_dims), seed=7)
     ref_obs, ref_rewards, _ = rollout(mpe2_env(name), configs, actions)

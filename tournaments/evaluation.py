@@ -117,6 +117,7 @@ def evaluate(scenario: str, normal: Team, adversary: Team, settings: EvaluationS
     adversary_rows = [spec.agents.index(agent) for agent in spec.adversary_team]
     acting = [spec.agents.index(agent) for team in (normal, adversary) if team.outputs_actions for agent in team.agents]
     discrete = [spec.agents.index(agent) for team in (normal, adversary) for agent in team.discrete_agents]
+    discrete_rows = torch.tensor(discrete, dtype=torch.long)[:, None]  # each agent indexes its own table
     shifts = [shift for threat in threats if (shift := threat.dynamics(spec)) is not None]
     if len(shifts) > 1:
         raise SettingsError(f"{spec.name}: one threat at a time may shift the physics")
@@ -144,7 +145,7 @@ def evaluate(scenario: str, normal: Team, adversary: Team, settings: EvaluationS
                 noisy = logits if noise is None else logits + noise[t]
                 actions = softmax(noisy)
                 if discrete:  # a categorical sample under the same noise (Gumbel-max), or the argmax: its Box action
-                    actions[discrete] = env.discrete_actions[noisy[discrete].argmax(-1)]
+                    actions[discrete] = env.discrete_actions[discrete_rows, noisy[discrete].argmax(-1)]
                 if acting:  # the noise stays aligned with the agents whatever the teams output
                     actions[acting] = logits[acting]
                 for threat in threats:
