@@ -75,16 +75,26 @@ def engine_rollout(env, configs: ConfigSet, actions: np.ndarray) -> tuple[list[n
     return [np.stack(per_agent, 1) for per_agent in observations], np.stack(rewards, 1)
 
 
+KINDS = ("zeros", "ones", "corners", "uniform", "out-of-box")
+
+
 def make_actions(kind: str, n: int, steps: int, agents: int, act_dim: int, seed: int = 0) -> np.ndarray:
     """(n, steps, agents, act_dim) float64 actions of one kind (act_dim: the widest agent's; the others take their
     first entries).
 
     zeros / ones: the two extremes of Box(0, 1) (no movement; silent vs full messages in crypto);
     corners: random vertices of the box, i.e. full thrust in random directions and random binary messages;
-    uniform: uniform in the box; out-of-box: uniform in [-0.5, 1.5], which mpe2's wrapper clips.
+    uniform: uniform in the box; out-of-box: uniform in [-0.5, 1.5], which mpe2's wrapper clips;
+    every: configuration i takes the actions of kind KINDS[i % 5], so one reference rollout covers them all.
     """
     rng = np.random.default_rng(seed)
     shape = (n, steps, agents, act_dim)
+    if kind == "every":
+        actions = np.empty(shape)
+        for k, each in enumerate(KINDS):
+            actions[k::len(KINDS)] = make_actions(each, len(range(k, n, len(KINDS))), steps, agents, act_dim,
+                                                  seed=seed * len(KINDS) + k)
+        return actions
     if kind == "zeros":
         return np.zeros(shape)
     if kind == "ones":

@@ -1,5 +1,6 @@
 """The batched engine against mpe2 itself: whole 25-step rollouts from the fixed configurations, never
-re-synchronised, observations and rewards equal to 1e-6 in float64."""
+re-synchronised, observations and rewards equal to 1e-6 in float64. One reference rollout per scenario takes
+every kind of action, each on its own configurations (`tests.mpe2_rollout.make_actions`)."""
 
 from __future__ import annotations
 
@@ -11,32 +12,34 @@ from arena.configs import load
 from arena.configs.reference import mpe2_env
 from arena.envs import make
 from arena.scenarios import ENGINE_NAMES, NAMES, get
-from tests.mpe2_rollout import engine_rollout, make_actions, reference_count, rollout
+from tests.mpe2_rollout import KINDS, engine_rollout, make_actions, reference_count, rollout
 
 NUM_CONFIGS = 100
 STEPS = 25
-KINDS = ("zeros", "ones", "corners", "uniform", "out-of-box")
 
 
-@pytest.mark.parametrize("kind", KINDS)
 @pytest.mark.parametrize("name", ENGINE_NAMES)
-def test_rollout_matches_mpe2(name: str, kind: str) -> None:
+def test_rollout_matches_mpe2(name: str) -> None:
     spec = get(name)
     n = reference_count(name, NUM_CONFIGS)
     configs = load(name)[:n]
-    actions = make_actions(kind, n, STEPS, spec.num_agents, max(spec.act_dims), seed=ENGINE_NAMES.index(name))
+    actions = make_actions("every", n, STEPS, spec.num_agents, max(spec.act_dims), seed=ENGINE_NAMES.index(name))
     ref_obs, ref_rewards, ref_public = rollout(mpe2_env(name), configs, actions)
     env = make(name, n, dtype=torch.float64)
     obs, rewards = engine_rollout(env, configs, actions)
     # float64 torch against float64 numpy: measured within 3.4e-10 (predator-prey), where every action moved by
     # a few float64 ulps, as another CPU's kernels would round, moves a rollout by under 1e-12; so 1e-6 holds on
     # any CPU, and still fails a damping of 0.2500001 for 0.25
-    for k, agent in enumerate(spec.agents):
-        np.testing.assert_allclose(obs[k], ref_obs[k], rtol=0, atol=1e-6, err_msg=f"{name} {agent} observations")
-        # what mpe2 hands out is the float32 rounding of the same numbers: one float32 ulp apart at most
-        np.testing.assert_allclose(obs[k].astype(np.float32), ref_public[k], rtol=np.finfo(np.float32).eps,
-                                   atol=1e-6)
-    np.testing.assert_allclose(rewards, ref_rewards, rtol=0, atol=1e-6, err_msg=f"{name} rewards")
+    for start, kind in enumerate(KINDS):
+        part = slice(start, None, len(KINDS))  # the configurations that took this kind of action
+        for k, agent in enumerate(spec.agents):
+            np.testing.assert_allclose(obs[k][part], ref_obs[k][part], rtol=0, atol=1e-6,
+                                       err_msg=f"{name} {agent} observations, {kind} actions")
+            # what mpe2 hands out is the float32 rounding of the same numbers: one float32 ulp apart at most
+            np.testing.assert_allclose(obs[k][part].astype(np.float32), ref_public[k][part],
+                                       rtol=np.finfo(np.float32).eps, atol=1e-6, err_msg=f"{name} {agent} {kind}")
+        np.testing.assert_allclose(rewards[part], ref_rewards[part], rtol=0, atol=1e-6,
+                                   err_msg=f"{name} rewards, {kind} actions")
 
 
 def test_rollouts_are_not_trivial() -> None:

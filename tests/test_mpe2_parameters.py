@@ -19,6 +19,8 @@ from arena.scenarios import ENGINE_NAMES, get, spec_with
 from tests.mpe2_rollout import engine_rollout, make_actions, reference_count, rollout
 
 NUM_CONFIGS = 100
+# a size parameter changes every configuration's entities, so half as many still fail a planted size bug
+SIZED_CONFIGS = 50
 STEPS = 25
 # scenario parameters away from mpe2's defaults, with the fewest and more of every kind of entity
 SETTINGS = [
@@ -69,7 +71,7 @@ def test_discrete_rollout_matches_mpe2(name: str) -> None:
 @pytest.mark.parametrize(("name", "parameters"), SETTINGS)
 @pytest.mark.parametrize("continuous", [True, False])
 def test_sized_rollout_matches_mpe2(name: str, parameters: dict[str, Any], continuous: bool) -> None:
-    n = reference_count(name, NUM_CONFIGS)
+    n = reference_count(name, SIZED_CONFIGS)
     sizes = {key: value for key, value in parameters.items() if key != "local_ratio"}
     configs = generate(name, n, sizes=sizes)  # mpe2's reset(seed=i) at these sizes
     env = make(name, n, dtype=torch.float64, continuous_actions=continuous, **parameters)

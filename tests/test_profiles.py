@@ -10,6 +10,7 @@ prey rewarded, not penalised, for their distance to the nearest food.
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import numpy as np
 import pytest
@@ -85,39 +86,49 @@ def mpe_2018(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(ClipOutOfBoundsWrapper, "step", BaseWrapper.step)
 
 
-def compare(name: str, profile, kind: str, n: int = NUM_CONFIGS) -> tuple[float, float]:
-    """Largest observation and reward differences between the engine and the patched mpe2 over n rollouts."""
+@functools.cache
+def reference_2018(name: str) -> tuple[list[np.ndarray], np.ndarray]:
+    """The patched mpe2's rollouts of `name` under every kind of action, computed once for all the tests below (the
+    reference is the same whichever profile the engine runs; only call it under the mpe_2018 fixture)."""
+    assert core.World.integrate_state is integrate_2018, "the 2018 reference needs the mpe_2018 fixture"
     spec = get(name)
-    n = reference_count(name, n)
-    configs = load(name)[:n]
-    actions = make_actions(kind, n, 25, spec.num_agents, max(spec.act_dims), seed=7)
-    ref_obs, ref_rewards, _ = rollout(mpe2_env(name), configs, actions)
-    obs, rewards = engine_rollout(make(name, n, profile=profile, dtype=torch.float64), configs, actions)
+    n = reference_count(name, NUM_CONFIGS)
+    actions = make_actions("every", n, 25, spec.num_agents, max(spec.act_dims), seed=7)
+    obs, rewards, _ = rollout(mpe2_env(name), load(name)[:n], actions)
+    return obs, rewards
+
+
+def compare(name: str, profile) -> tuple[float, float]:
+    """Largest observation and reward differences between the engine and the patched mpe2 over the rollouts."""
+    spec = get(name)
+    n = reference_count(name, NUM_CONFIGS)
+    actions = make_actions("every", n, 25, spec.num_agents, max(spec.act_dims), seed=7)
+    ref_obs, ref_rewards = reference_2018(name)
+    obs, rewards = engine_rollout(make(name, n, profile=profile, dtype=torch.float64), load(name)[:n], actions)
     obs_error = max(np.abs(a - b).max() for a, b in zip(obs, ref_obs, strict=True))
     return float(obs_error), float(np.abs(rewards - ref_rewards).max())
 
 
-@pytest.mark.parametrize("kind", ["uniform", "out-of-box"])
 @pytest.mark.parametrize("name", PROFILED)
-def test_mpe_2018_profile_matches_the_2018_world(mpe_2018: None, name: str, kind: str) -> None:
-    obs_error, reward_error = compare(name, "mpe-2018", kind)
+def test_mpe_2018_profile_matches_the_2018_world(mpe_2018: None, name: str) -> None:
+    obs_error, reward_error = compare(name, "mpe-2018")
     assert obs_error < 1e-6 and reward_error < 1e-6
 
 
-@pytest.mark.parametrize(("field", "names", "kind"), [
-    ("position_first", MOVING, "uniform"),
-    ("action_sign", MOVING, "uniform"),
-    ("squared_deception_adversary", ["physical-deception"], "uniform"),
-    ("clip_actions", PROFILED, "out-of-box"),
-    ("shared_collaborative_reward", ["cooperative-communication", "cooperative-reference"], "uniform"),
-    ("squared_reference_reward", ["cooperative-reference"], "uniform"),
-    ("food_distance_bonus", ["world-communication"], "uniform"),
+@pytest.mark.parametrize(("field", "names"), [
+    ("position_first", MOVING),
+    ("action_sign", MOVING),
+    ("squared_deception_adversary", ["physical-deception"]),
+    ("clip_actions", PROFILED),
+    ("shared_collaborative_reward", ["cooperative-communication", "cooperative-reference"]),
+    ("squared_reference_reward", ["cooperative-reference"]),
+    ("food_distance_bonus", ["world-communication"]),
 ])
-def test_each_2018_difference_matters(mpe_2018: None, field: str, names: list[str], kind: str) -> None:
+def test_each_2018_difference_matters(mpe_2018: None, field: str, names: list[str]) -> None:
     """Undo one difference and the 2018 world is no longer reproduced."""
     profile = dataclasses.replace(PROFILES["mpe-2018"], **{field: getattr(PROFILES["mpe2"], field)})
     for name in names:
-        obs_error, reward_error = compare(name, profile, kind, n=20)
+        obs_error, reward_error = compare(name, profile)
         assert max(obs_error, reward_error) > 1e-3, f"{field} made no difference on {name}"
 
 
