@@ -37,6 +37,17 @@ def team_name(member: Member, side: str) -> str:
     return f"{algorithm_label(member.algorithm(side))} ({Path(member.label).name})"
 
 
+def captions(match: Match, t: int) -> tuple[str, str]:
+    """The two team lines under a frame at step t: each team and its return so far, or in a cooperative
+    scenario the team's return and where its partner sits."""
+    normal = team_name(match.normal, "normal")
+    if match.seat is not None:
+        return (f"team: {normal}  {match.normal_return[t]:+.2f}",
+                f"partner in {match.seat}: {team_name(match.adversary, 'normal')}")
+    return (f"normal: {normal}  {match.normal_return[t]:+.2f}",
+            f"adversary: {team_name(match.adversary, 'adversary')}  {match.adversary_return[t]:+.2f}")
+
+
 def _font(size: int) -> ImageFont.FreeTypeFont | ImageFont.ImageFont:
     return ImageFont.load_default(size=size)
 
@@ -56,7 +67,6 @@ def frames(match: Match, size: int = SIZE) -> list[np.ndarray]:
     """One (BAND + size + BAND, size, 3) uint8 frame per recorded step (the reset, then after each step), with
     the scenario, the configuration, the step, and each team's name and return so far."""
     steps = len(match.states) - 1
-    normal, adversary = team_name(match.normal, "normal"), team_name(match.adversary, "adversary")
     out = []
     for t, world in enumerate(_worlds(match, size)):
         canvas = Image.new("RGB", (size, size + 2 * BAND), "white")
@@ -65,10 +75,9 @@ def frames(match: Match, size: int = SIZE) -> list[np.ndarray]:
         pen.text((6, 4), f"{scenario_label(match.scenario)}, configuration {match.config}", fill="black",
                  font=_font(15))
         pen.text((6, 24), f"step {t}/{steps}", fill="dimgray", font=_font(14))
-        pen.text((6, size + BAND + 4), f"normal: {normal}  {match.normal_return[t]:+.2f}", fill="black",
-                 font=_font(14))
-        pen.text((6, size + BAND + 24), f"adversary: {adversary}  {match.adversary_return[t]:+.2f}",
-                 fill="black", font=_font(14))
+        first, second = captions(match, t)
+        pen.text((6, size + BAND + 4), first, fill="black", font=_font(14))
+        pen.text((6, size + BAND + 24), second, fill="black", font=_font(14))
         out.append(np.asarray(canvas))
     return out
 
@@ -121,14 +130,15 @@ def strip(matches: Sequence[tuple[str, Match]], path: str | Path, columns: int =
         row = Image.new("RGB", (columns * size, head + size + foot), "white")
         pen = ImageDraw.Draw(row)
         pen.text((6, 4), title, fill="black", font=_font(16))
-        pen.text((6, 26), f"normal {team_name(match.normal, 'normal')} vs adversary "
-                          f"{team_name(match.adversary, 'adversary')}, configuration {match.config}",
-                 fill="dimgray", font=_font(13))
+        teams = (f"team {team_name(match.normal, 'normal')} with partner {team_name(match.adversary, 'normal')} "
+                 f"in {match.seat}" if match.seat is not None else
+                 f"normal {team_name(match.normal, 'normal')} vs adversary {team_name(match.adversary, 'adversary')}")
+        pen.text((6, 26), f"{teams}, configuration {match.config}", fill="dimgray", font=_font(13))
         for k, t in enumerate(chosen):
             row.paste(worlds[t], (k * size, head))
-            pen.text((k * size + 6, head + size + 3), f"step {t}: {match.normal_return[t]:+.1f} / "
-                                                      f"{match.adversary_return[t]:+.1f}", fill="black",
-                     font=_font(13))
+            returns = f"{match.normal_return[t]:+.1f}" + (
+                "" if match.seat is not None else f" / {match.adversary_return[t]:+.1f}")
+            pen.text((k * size + 6, head + size + 3), f"step {t}: {returns}", fill="black", font=_font(13))
         rows.append(row)
     sheet = Image.new("RGB", (rows[0].width, sum(row.height for row in rows)), "white")
     top = 0
@@ -142,10 +152,10 @@ def strip(matches: Sequence[tuple[str, Match]], path: str | Path, columns: int =
 
 
 def replay(normal: str | Path, adversary: str | Path, config: int, settings: EvaluationSettings,
-           out: str | Path, scenario: str | None = None) -> Path:
+           out: str | Path, scenario: str | None = None, seat: str | None = None) -> Path:
     """`arena replay`: the match of the checkpoint `normal`'s normal team against `adversary`'s adversary team
     (a checkpoint directory, or `random`) on configuration `config`, as the cross-play with `settings` plays
-    it, written to `out` (.gif or .mp4)."""
+    it, written to `out` (.gif or .mp4); in a cooperative scenario `adversary` is the partner, in `seat`."""
     if Path(out).suffix not in FORMATS:
         raise SettingsError(f"{out}: a replay is written as {' or '.join(FORMATS)}; choose one of those suffixes")
     if scenario is None:
@@ -153,7 +163,7 @@ def replay(normal: str | Path, adversary: str | Path, config: int, settings: Eva
         if not named:
             raise SettingsError("two random teams: give the scenario (--env)")
         scenario = team(named[0]).scenario
-    match = record(team(normal, scenario), team(adversary, scenario), config, settings)
+    match = record(team(normal, scenario), team(adversary, scenario), config, settings, seat)
     return write_replay(match, out)
 
 

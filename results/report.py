@@ -219,21 +219,28 @@ def ratings_section(report: Report, results: Results, scenarios: Mapping[str, Sc
         report.table("ratings_agreement", "Ratings against the head-to-head comparisons", shown, agreement,
                      "Decided: head-to-head comparisons of normal algorithms whose 95% interval excludes 0.5; "
                      "contradicted: those the rating's algorithm-level order reverses.")
-    found = aggregates(scenarios, settings.seed)
-    if len(found.metrics):
-        report.table("aggregates", "Aggregates across scenarios (rliable's metrics)",
-                     tables.display(found.metrics.assign(algo=found.metrics["algo"]),
-                                    {"value": "Value [95% CI]"}, ["metric", "runs", "tasks"]), found.metrics,
-                     "On each normal run's normalised score (Figure 2's scale, against the trained adversaries); "
-                     "stratified bootstrap intervals. Optimality gap: lower is better.")
-    if len(found.improvement):
-        report.table("aggregate_improvement", "Probability of improvement across scenarios",
-                     tables.display(found.improvement, {"probability": "P(X > Y) [95% CI]"}, ["tasks"]),
-                     found.improvement, "rliable's P(X > Y) over runs' normalised scores, averaged over scenarios.")
-    if len(found.profiles):
-        report.figure(figures.performance_profiles(found.profiles, report.out / "performance_profiles"),
-                      "Performance profiles", "The share of each algorithm's runs (over all scenarios) whose "
-                      f"normalised score exceeds tau, with {CONFIDENCE:.0%} stratified-bootstrap bands.")
+    # a mixed scenario's score is against opponents, a cooperative one's with partners: never pooled as tasks
+    for cooperative, stem, against in ((False, "", "against the trained adversaries"),
+                                       (True, "_cooperative", "with the trained partners (partner cross-play)")):
+        kind = " (cooperative scenarios)" if cooperative else ""
+        found = aggregates({env: runs for env, runs in scenarios.items() if cooperative_scenario(env) == cooperative},
+                           settings.seed)
+        if len(found.metrics):
+            report.table(f"aggregates{stem}", f"Aggregates across scenarios{kind} (rliable's metrics)",
+                         tables.display(found.metrics.assign(algo=found.metrics["algo"]),
+                                        {"value": "Value [95% CI]"}, ["metric", "runs", "tasks"]), found.metrics,
+                         f"On each normal run's normalised score (Figure 2's scale, {against}); stratified "
+                         "bootstrap intervals. Optimality gap: lower is better.")
+        if len(found.improvement):
+            report.table(f"aggregate_improvement{stem}", f"Probability of improvement across scenarios{kind}",
+                         tables.display(found.improvement, {"probability": "P(X > Y) [95% CI]"}, ["tasks"]),
+                         found.improvement, "rliable's P(X > Y) over runs' normalised scores, averaged over "
+                         "scenarios.")
+        if len(found.profiles):
+            report.figure(figures.performance_profiles(found.profiles, report.out / f"performance_profiles{stem}"),
+                          f"Performance profiles{kind}", f"The share of each algorithm's runs (over all "
+                          f"scenarios{kind}) whose normalised score exceeds tau, with {CONFIDENCE:.0%} "
+                          "stratified-bootstrap bands.")
     return rated
 
 

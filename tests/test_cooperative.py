@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import warnings
+from dataclasses import replace
 
 import numpy as np
 import pandas as pd
@@ -17,13 +18,16 @@ from agents.learner import Hyperparameters
 from agents.teams import TeamPolicy
 from arena.envs import make
 from arena.scenarios import NAMES, get, parse_list
+from results.replays import captions
 from tests.command_line import in_process
 from tournaments.crossplay import cell_key, plan, play_cell
 from tournaments.disruption import Disruptors, DisruptSettings
-from tournaments.evaluation import EvaluationSettings
+from tournaments.evaluation import EvaluationSettings, evaluate
 from tournaments.population import load_population
 from tournaments.reference import reference_evaluate
-from tournaments.seating import disrupted_seats, seatings
+from tournaments.replay import record
+from tournaments.seating import disrupted_seats, partner_seating, seated_teams, seatings
+from tournaments.threats import make_threat
 
 SCENARIO = "cooperative-navigation"
 AGENTS = ["agent_0", "agent_1", "agent_2"]
@@ -136,9 +140,96 @@ def test_crossplay_disrupt_and_report_on_the_cli(teams, tmp_path) -> None:
     assert "not defined: no adversary returns" in report  # the two-role ratings need an adversary
     assert "The paper's findings" not in report  # they are about opponents, not partners
     assert "one member replaced by a disruptor, per seat" in report
+    # partner scores are rliable tasks of their own, never pooled with opponents' (none here: no mixed table)
+    pooled = pd.read_csv(tmp_path / "report" / "aggregates_cooperative.csv")
+    assert set(pooled.tasks) == {1} and not (tmp_path / "report" / "aggregates.csv").exists()
+    assert "Aggregates across scenarios (cooperative scenarios)" in report
     by_seat = pd.read_csv(tmp_path / "report" / "disruption_by_seat.csv")
     assert list(by_seat.seat) == AGENTS
     np.testing.assert_allclose(by_seat.final, final.set_index("disruptor_agents").final_normal_reward[AGENTS],
                                rtol=1e-12)
     overall = pd.read_csv(tmp_path / "report" / "disruption.csv")
     np.testing.assert_allclose(overall.final.iloc[0], final.final_normal_reward.mean(), rtol=1e-12)
+
+
+def test_a_stress_cell_is_the_partner_cell_under_its_threat(teams, tmp_path) -> None:
+    """`arena stress` on a cooperative scenario seats its cells as the cross-play does and perturbs the whole
+    seated team: strength 0 is the partner cell, a perturbed cell is the mean over seatings of the evaluator under
+    the threat; what has no meaning without an adversary is a one-line refusal."""
+    out, cache = tmp_path / "stress", tmp_path / "cache"
+    done = in_process("stress", "--envs", SCENARIO, "--population", str(teams), "--threat", "action-noise",
+                      "--strengths", "0.3", "--configs", "20", "--out", str(out), "--cache", str(cache))
+    assert done.returncode == 0, done.stderr
+    episodes = pd.read_parquet(out / "stress_episodes.parquet")
+    assert len(episodes) == 2 * 4 * 20 and episodes.adversary_reward.isna().all()
+    team, partner = load_population([teams / "maddpg", teams / "m3ddpg"])
+    settings = EvaluationSettings(count=20)
+    cell = next(c for c in plan({SCENARIO: [team, partner]}) if c.normal is team and c.adversary is partner)
+    clean = play_cell(cell_key(cell, settings), team.checkpoint, partner.checkpoint)
+    threat = make_threat("action-noise", 0.3)
+    first, second = TeamPolicy(team.checkpoint, "normal"), TeamPolicy(partner.checkpoint, "normal")
+    perturbed = np.mean([evaluate(SCENARIO, *seated_teams(get(SCENARIO), seating, first, second), settings,
+                                  threats=[threat]).normal for seating in seatings(get(SCENARIO))], 0)
+    rows = episodes[(episodes.normal_checkpoint == team.label) & (episodes.adversary_checkpoint == partner.label)]
+    np.testing.assert_array_equal(rows[rows.strength == 0].normal_reward, clean["normal_reward"])
+    np.testing.assert_array_equal(rows[rows.strength == 0.3].normal_reward, perturbed)
+    assert not np.array_equal(perturbed, clean["normal_reward"])
+
+    for flags, fragment in ((["--threat", "obs-noise", "--side", "adversary"], "cooperative, it has no adversary"),
+                            (["--threat", "traitor"], "`arena disrupt`'s disruptor, one per seat")):
+        done = in_process("stress", "--envs", SCENARIO, "--population", str(teams), *flags, "--out",
+                          str(tmp_path / "refused"), "--cache", str(cache))
+        assert done.returncode == 1 and fragment in done.stderr and len(done.stderr.strip().splitlines()) == 1
+        assert not (tmp_path / "refused").exists()
+
+
+def test_a_replay_is_one_partner_seating(teams, tmp_path) -> None:
+    """A cooperative match seats the partner's agent in one seat: its return is that seating's (the team's own
+    on the diagonal, where it equals the cross-play cell), and the frames say where the partner sits."""
+    team, partner = load_population([teams / "maddpg", teams / "m3ddpg"])
+    settings = EvaluationSettings()
+    spec = get(SCENARIO)
+    config = 3
+    match = record(team, partner, config, settings, seat="agent_1")
+    seating = partner_seating(spec, "agent_1")
+    assert seating.second == ("agent_1",) and match.seat == "agent_1"
+    first, second = TeamPolicy(team.checkpoint, "normal"), TeamPolicy(partner.checkpoint, "normal")
+    alone = evaluate(SCENARIO, *seated_teams(spec, seating, first, second), replace(settings, count=config + 1))
+    assert match.normal_return[-1] == pytest.approx(alone.normal[config], abs=1e-5)
+    assert np.isnan(match.adversary_return).all()
+    diagonal = record(team, team, config, settings)
+    cell = next(c for c in plan({SCENARIO: [team]}))
+    own = play_cell(cell_key(cell, replace(settings, count=config + 1)), team.checkpoint, team.checkpoint)
+    assert diagonal.seat == "agent_0" and diagonal.normal_return[-1] == pytest.approx(own["normal_reward"][config],
+                                                                                      abs=1e-5)
+    assert captions(match, 25) == (f"team: MA (maddpg)  {match.normal_return[25]:+.2f}",
+                                   "partner in agent_1: Minimax (m3ddpg)")
+
+    done = in_process("replay", str(teams / "maddpg"), str(teams / "m3ddpg"), "--seat", "agent_9", "--out",
+                      str(tmp_path / "match.gif"))
+    assert done.returncode == 1 and "not a seat of cooperative-navigation" in done.stderr
+    done = in_process("replay", str(teams / "maddpg"), str(teams / "m3ddpg"), "--seat", "agent_2", "--out",
+                      str(tmp_path / "match.gif"))
+    assert done.returncode == 0, done.stderr
+    assert (tmp_path / "match.gif").stat().st_size > 0
+
+
+def test_one_agents_partner_cell_is_the_partner_alone(tmp_path) -> None:
+    """`simple` has one seat: cell (A, B) seats B's agent and none of A's, so it is B's team alone, (B, B); and
+    with no teammates left there is nothing to disrupt."""
+    for algo, seed in (("maddpg", 0), ("ddpg", 1)):
+        done = in_process("train", "--env", "simple", "--algo", algo, "--seed", str(seed), "--out",
+                          str(tmp_path / algo), *TINY_TRAIN)
+        assert done.returncode == 0, done.stderr
+    first, second = load_population([tmp_path / "maddpg", tmp_path / "ddpg"])
+    settings = EvaluationSettings(count=20)
+    cells = {(c.normal.label, c.adversary.label): c for c in plan({"simple": [first, second]})}
+    played = {pair: play_cell(cell_key(cell, settings), cell.normal.checkpoint, cell.adversary.checkpoint)
+              for pair, cell in cells.items()}
+    a, b = first.label, second.label
+    np.testing.assert_array_equal(played[(a, b)]["normal_reward"], played[(b, b)]["normal_reward"])
+    np.testing.assert_array_equal(played[(b, a)]["normal_reward"], played[(a, a)]["normal_reward"])
+    assert not np.array_equal(played[(a, a)]["normal_reward"], played[(b, b)]["normal_reward"])
+    done = in_process("disrupt", "--victim", str(tmp_path / "maddpg"), "--seeds", "0", "--out",
+                      str(tmp_path / "disrupt"), "--no-report", *TINY_DISRUPT)
+    assert done.returncode == 1 and "simple has one agent" in done.stderr

@@ -15,7 +15,7 @@ import warnings
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 import pandas as pd
@@ -34,6 +34,9 @@ from tournaments.population import Member
 from tournaments.provenance import provenance
 from tournaments.scheduling import Execution, Job, run_jobs
 from tournaments.seating import partner_side, seated_teams, seatings
+
+if TYPE_CHECKING:
+    from tournaments.threats import Threat
 
 EPISODE_COLUMNS = ["env", "normal_checkpoint", "normal_algo", "adversary_checkpoint", "adversary_algo", "config",
                    "normal_reward", "adversary_reward", "normal_sha256", "adversary_sha256"]
@@ -72,11 +75,19 @@ def cell_key(cell: Cell, settings: EvaluationSettings) -> dict[str, Any]:
 
 def play_cell(key: dict[str, Any], normal: Checkpoint, adversary: Checkpoint) -> dict[str, np.ndarray]:
     """The cached job: one cell's episode returns (arrays over configurations), the mean over its seatings."""
+    return play_seatings(key, normal, adversary)
+
+
+def play_seatings(key: dict[str, Any], normal: Checkpoint, adversary: Checkpoint,
+                  threats: Sequence[Threat] = ()) -> dict[str, np.ndarray]:
+    """The episode returns of the cell `key` names, under `threats`: the mean over its seatings
+    (`tournaments.seating`) of the evaluator's returns."""
     settings = EvaluationSettings(**{k: v for k, v in key["settings"].items() if k != "block"})
     dtype, spec = getattr(torch, settings.dtype), get(key["scenario"])
     first = team_policy(normal, "normal", dtype, settings.device)
     second = team_policy(adversary, partner_side(spec), dtype, settings.device)
-    played = [evaluate(spec.name, *seated_teams(spec, seating, first, second), settings) for seating in seatings(spec)]
+    played = [evaluate(spec.name, *seated_teams(spec, seating, first, second), settings, threats=threats)
+              for seating in seatings(spec)]
     return {"config": played[0].config, "normal_reward": np.mean([r.normal for r in played], 0),
             "adversary_reward": np.mean([r.adversary for r in played], 0)}
 

@@ -3,7 +3,9 @@
 A match is a normal team against an adversary team on configuration `config` of the fixed set. It is played
 by `evaluation.evaluate` itself, on the configuration's whole aligned block and with the same per-configuration
 noise, so the recorded trajectory and returns are the ones in the cross-play's `episodes.csv`, to the last bit;
-the replay only watches world `config` of the block.
+the replay only watches world `config` of the block. In a cooperative scenario a cross-play cell is the mean over
+its partner seatings (`tournaments.seating`): a match is one of them, the partner's agent in `seat` beside the
+team's others, and its return is that seating's (the cell's own on the diagonal, where every seating is the team).
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ from arena.errors import SettingsError
 from arena.scenarios import NAMES, WorldState, get
 from tournaments.evaluation import EvaluationSettings, evaluate
 from tournaments.population import Member, PopulationError, for_scenario, load_population
+from tournaments.seating import cooperative, partner_seating, partner_side, seated_teams
 
 
 @dataclass(frozen=True)
@@ -31,7 +34,8 @@ class Match:
     adversary: Member
     states: list[WorldState]  # world `config` (a batch of one) at the reset and after each step
     normal_return: np.ndarray  # (steps + 1,) the normal team's return so far, 0 at the reset
-    adversary_return: np.ndarray
+    adversary_return: np.ndarray  # NaN throughout in a cooperative scenario
+    seat: str | None = None  # the partner's seat in a cooperative scenario
 
 
 def team(path: str | Path, scenario: str | None = None) -> Member:
@@ -45,14 +49,17 @@ def team(path: str | Path, scenario: str | None = None) -> Member:
     return members[0]
 
 
-def record(normal: Member, adversary: Member, config: int, settings: EvaluationSettings) -> Match:
-    """Play the match on configuration `config` as the cross-play with `settings` plays it, and keep its steps."""
+def record(normal: Member, adversary: Member, config: int, settings: EvaluationSettings,
+           seat: str | None = None) -> Match:
+    """Play the match on configuration `config` as the cross-play with `settings` plays it, and keep its steps;
+    in a cooperative scenario `adversary` is the partner, in `seat` (`tournaments.seating.partner_seating`)."""
     if normal.scenario != adversary.scenario:
         raise PopulationError(f"the teams are from different scenarios: {normal.label} ({normal.scenario}) and "
                               f"{adversary.label} ({adversary.scenario})")
     spec = get(normal.scenario)
     if not 0 <= config < SET_SIZE:
         raise SettingsError(f"configuration {config} is not in the fixed set (0-{SET_SIZE - 1})")
+    seating = partner_seating(spec, seat)
     normal_rows = [spec.agents.index(agent) for agent in spec.normal_team]
     adversary_rows = [spec.agents.index(agent) for agent in spec.adversary_team]
     states: list[WorldState] = []
@@ -70,9 +77,11 @@ def record(normal: Member, adversary: Member, config: int, settings: EvaluationS
             returns.append(torch.zeros(spec.num_agents, dtype=dtype, device=settings.device))
 
     dtype = getattr(torch, settings.dtype)
-    evaluate(spec.name, normal.team("normal", dtype, settings.device),
-             adversary.team("adversary", dtype, settings.device), replace(settings, count=config + 1), watch=watch)
+    teams = seated_teams(spec, seating, normal.team("normal", dtype, settings.device),
+                         adversary.team(partner_side(spec), dtype, settings.device))
+    evaluate(spec.name, *teams, replace(settings, count=config + 1), watch=watch)
     so_far = torch.stack(returns)  # (steps + 1, N)
     return Match(spec.name, config, normal, adversary, states,
                  so_far[:, normal_rows].mean(1).double().cpu().numpy(),
-                 so_far[:, adversary_rows].mean(1).double().cpu().numpy())
+                 so_far[:, adversary_rows].mean(1).double().cpu().numpy(),
+                 seating.second[0] if cooperative(spec) else None)

@@ -59,6 +59,20 @@ def seatings(spec: ScenarioSpec) -> list[Seating]:
     return [Seating(tuple(a for a in spec.normal_team if a != seat), (seat,)) for seat in spec.normal_team]
 
 
+def partner_seating(spec: ScenarioSpec, seat: str | None = None) -> Seating:
+    """The seating of a cooperative cell with the partner in `seat` (default: the team's first seat); the one
+    seating of a mixed scenario, where `seat` must be None. SettingsError for a seat not in the team."""
+    if not cooperative(spec):
+        if seat is not None:
+            raise SettingsError(f"{spec.name} has a normal and an adversary team; a seat is chosen only in a "
+                                "cooperative scenario")
+        return seatings(spec)[0]
+    seat = spec.normal_team[0] if seat is None else seat
+    if seat not in spec.normal_team:
+        raise SettingsError(f"{seat!r} is not a seat of {spec.name}; its seats are {', '.join(spec.normal_team)}")
+    return Seating(tuple(a for a in spec.normal_team if a != seat), (seat,))
+
+
 def seated_teams(spec: ScenarioSpec, seating: Seating, first: Team, second: Team) -> tuple[Team, Team]:
     """The evaluator's (normal team, adversary team) for a seating of the teams `first` (the first checkpoint's
     normal side) and `second` (the second's `partner_side`)."""
@@ -91,5 +105,5 @@ def disrupted_seats(spec: ScenarioSpec) -> list[tuple[str, ...]]:
     return [(seat,) for seat in spec.normal_team]
 
 
-__all__ = ["Seating", "cooperative", "cooperative_scenario", "disrupted_seats", "disruption_teams", "partner_side",
-           "seat_folder", "seated_teams", "seatings"]
+__all__ = ["Seating", "cooperative", "cooperative_scenario", "disrupted_seats", "disruption_teams", "partner_seating",
+           "partner_side", "seat_folder", "seated_teams", "seatings"]

@@ -1,7 +1,8 @@
 """`arena stress`: every normal team of a population against every adversary, as in cross-play, under a threat
 (`tournaments.threats`) at a list of strengths.
 
-A stress cell is a cross-play cell (scenario, normal checkpoint, adversary checkpoint) played with one threat
+A stress cell is a cross-play cell (scenario, normal checkpoint, adversary checkpoint; in a cooperative scenario, team
+and partner, seated as the cross-play seats them, the threat on the whole seated team) played with one threat
 variant at one strength; its numbers come from the cross-play's evaluator on the fixed configurations with its
 noise, so a cell at strength 0 is the cross-play cell itself: it is computed as one, shares its cache entry,
 and equals it to the bit. Cells are cached jobs (`tournaments.caching`), run in parallel or on dask
@@ -29,10 +30,8 @@ from typing import Any, NamedTuple
 
 import numpy as np
 import pandas as pd
-import torch
 
 from agents.checkpoint import Checkpoint
-from agents.teams import team_policy
 from arena.files import check_directory, relative_path, write_csv, write_json, write_parquet
 from arena.locks import output_folder
 from arena.scenarios import get
@@ -40,10 +39,11 @@ from arena.settings import setting
 from tournaments import crossplay, population, traitors  # noqa: F401  (traitors registers its threat)
 from tournaments.caching import cached
 from tournaments.crossplay import Cell
-from tournaments.evaluation import EvaluationSettings, evaluate
+from tournaments.evaluation import EvaluationSettings
 from tournaments.population import Member
 from tournaments.provenance import provenance
 from tournaments.scheduling import Execution, Job, run_jobs
+from tournaments.seating import cooperative
 from tournaments.threats import SIDES, THREATS, Threat, ThreatError, make_threat, threat_class
 
 ALL = "all"
@@ -91,6 +91,8 @@ class StressSettings:
         """Per threat variant, its instances at every strength; and the suite's threats skipped for not
         applying (why, one line each). ThreatError for a named threat that does not apply."""
         spec = get(scenario)
+        if self.side == "adversary" and cooperative(spec):
+            raise ThreatError(f"--side adversary: {spec.name} is cooperative, it has no adversary team to perturb")
         names = list(THREATS) if self.threat == ALL else [self.threat]
         planned, skipped = [], []
         for name in names:
@@ -148,12 +150,10 @@ def stress_key(cell: StressCell, settings: EvaluationSettings) -> dict[str, Any]
 
 def play_stress_cell(key: dict[str, Any], normal: Checkpoint, adversary: Checkpoint,
                      threat: Threat) -> dict[str, np.ndarray]:
-    """The cached job: one cell's episode returns under its threat (arrays over configurations)."""
-    settings = EvaluationSettings(**{k: v for k, v in key["settings"].items() if k != "block"})
-    dtype = getattr(torch, settings.dtype)
-    returns = evaluate(key["scenario"], team_policy(normal, "normal", dtype, settings.device),
-                       team_policy(adversary, "adversary", dtype, settings.device), settings, threats=[threat])
-    return {"config": returns.config, "normal_reward": returns.normal, "adversary_reward": returns.adversary}
+    """The cached job: one cell's episode returns under its threat (arrays over configurations), seated as the
+    cross-play seats it (in a cooperative scenario, the mean over its partner seatings, the threat on the
+    whole seated team)."""
+    return crossplay.play_seatings(key, normal, adversary, [threat])
 
 
 def cell_jobs(cells: Sequence[StressCell], settings: EvaluationSettings, cache: str | Path

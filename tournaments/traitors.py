@@ -30,6 +30,7 @@ from tournaments.caching import cached, code_version
 from tournaments.disruption import DisruptSettings, LearnerTeam, train_frozen_runs, zero_sum
 from tournaments.evaluation import EpisodeReturns, EvaluationSettings, evaluate
 from tournaments.scheduling import Execution, Job, run_job_batches
+from tournaments.seating import cooperative
 from tournaments.threats import Episode, Threat, ThreatError, register, require_teammates
 
 if TYPE_CHECKING:
@@ -128,6 +129,9 @@ class Traitor(Threat):
     def check(self, spec: ScenarioSpec) -> None:
         if self.side != "normal":
             raise ThreatError(f"{self.name}: turns an agent of the normal team; --side adversary does not apply")
+        if cooperative(spec):  # minus the team's reward against the frozen rest of it is exactly a disruptor
+            raise ThreatError(f"{self.name} does not apply to {spec.name}: it is cooperative, so a member turned "
+                              "against its team is `arena disrupt`'s disruptor, one per seat")
         require_teammates(self, spec, self.agent)
 
     def check_team(self, member: Member) -> None:

@@ -211,11 +211,15 @@ def export_episodes(
 def replay(
     normal: Annotated[Path, typer.Argument(help="Checkpoint whose normal team plays (a directory, e.g. a zoo "
                                                 "member under agents/zoo, or 'random').")],
-    adversary: Annotated[Path, typer.Argument(help="Checkpoint whose adversary team plays (or 'random').")],
+    adversary: Annotated[Path, typer.Argument(help="Checkpoint whose adversary team plays (or 'random'); in a "
+                                                   "cooperative scenario, the partner.")],
     config: Annotated[int, typer.Option("--config", help="Configuration i of the fixed set (0-2499).")] = 0,
     env: Annotated[str | None, typer.Option("--env", help="Scenario (needed only when both teams are "
                                                           "'random').")] = None,
     out: Annotated[Path, typer.Option(help="The animation: a .gif, or a .mp4 (needs ffmpeg).")] = Path("replay.gif"),
+    seat: Annotated[str | None, typer.Option(help="In a cooperative scenario, the seat the second checkpoint's "
+                                                  "agent takes beside the first's others (default: the first "
+                                                  "seat).")] = None,
     *, settings: dict[str, Any],
 ) -> None:
     """Draw one match as the cross-play plays it (same configuration, same noise) to an animated GIF or MP4,
@@ -225,5 +229,5 @@ def replay(
 
     with one_line_errors():
         path = draw_replay(normal, adversary, config, EvaluationSettings(**settings), out,
-                           scenario_names(env)[0] if env else None)
+                           scenario_names(env)[0] if env else None, seat)
     typer.echo(f"replay written to {path}")
