@@ -82,7 +82,8 @@ def checkpoint_meta(spec: ScenarioSpec, profile: str, algorithms: Mapping[str, s
         "scenario": spec.name,
         "profile": profile,
         "agents": [{"name": agent, "role": spec.role(agent), "algorithm": algorithms[agent], "obs_dim": obs_dim,
-                    "act_dim": spec.act_dim} for agent, obs_dim in zip(spec.agents, spec.obs_dims, strict=True)],
+                    "act_dim": act_dim}
+                   for agent, obs_dim, act_dim in zip(spec.agents, spec.obs_dims, spec.act_dims, strict=True)],
         "hidden": list(hidden),
         "hyperparameters": dict(hyperparameters),
         **origin,
@@ -335,7 +336,7 @@ def load_checkpoint(path: str | Path) -> Checkpoint:
         if record.get("actions") == "discrete" and record["outputs"] != "logits":
             raise CheckpointError(f"{meta_path}: {agent} acts with discrete actions, which are sampled from logits; "
                                   "its 'outputs' must be 'logits'")
-    for agent, obs_dim in zip(agents, spec.obs_dims, strict=True):
+    for agent, obs_dim, act_dim in zip(agents, spec.obs_dims, spec.act_dims, strict=True):
         if agent.role != spec.role(agent.name):
             raise CheckpointError(f"{meta_path}: {agent.name} has role {agent.role[:30]!r}, {scenario} says "
                                   f"{spec.role(agent.name)!r}")
@@ -344,9 +345,9 @@ def load_checkpoint(path: str | Path) -> Checkpoint:
                                   "1-40 letters, digits or _.+- starting with a letter or digit")
         if agent.name not in imported and agent.algorithm not in ALGORITHMS:
             raise CheckpointError(f"{meta_path}: {agent.name} has unknown algorithm {agent.algorithm[:30]!r}")
-        if (agent.obs_dim, agent.act_dim) != (obs_dim, spec.act_dim):
+        if (agent.obs_dim, agent.act_dim) != (obs_dim, act_dim):
             raise CheckpointError(f"{meta_path}: {agent.name} has observation/action sizes "
-                                  f"{(agent.obs_dim, agent.act_dim)}, {scenario} has {(obs_dim, spec.act_dim)}")
+                                  f"{(agent.obs_dim, agent.act_dim)}, {scenario} has {(obs_dim, act_dim)}")
     expected_hash = _require(meta, "weights_sha256", str, meta_path)
     if onnx_actors:
         if set(imported) != set(spec.agents):

@@ -78,21 +78,26 @@ class EnsembleMLP(nn.Module):
 
     def __init__(self, members: int, in_features: int, hidden: tuple[int, ...], out_features: int,
                  fan_in: list[int] | None = None, generator: torch.Generator | None = None,
-                 dtype: torch.dtype = torch.float32, device: str | torch.device = "cpu") -> None:
+                 dtype: torch.dtype = torch.float32, device: str | torch.device = "cpu",
+                 fan_out: list[int] | None = None) -> None:
         super().__init__()
         sizes = (in_features, *hidden, out_features)
         self.weights = nn.ParameterList()
         self.biases = nn.ParameterList()
-        for layer, (fan_in_layer, fan_out) in enumerate(itertools.pairwise(sizes)):
-            weight = torch.empty(members, fan_in_layer, fan_out, dtype=dtype)
+        last = len(sizes) - 2
+        for layer, (fan_in_layer, fan_out_layer) in enumerate(itertools.pairwise(sizes)):
+            weight = torch.empty(members, fan_in_layer, fan_out_layer, dtype=dtype)
             # Glorot-uniform weights and zero biases, the initialisation of the original TF code's layers; the
-            # first layer uses each member's true input width, so padded members start as unpadded ones would
+            # first layer uses each member's true input width and the output layer its true output width (the
+            # rest of its columns, padding, are zero), so padded members start as unpadded ones would
             true_fan_in = fan_in if layer == 0 and fan_in is not None else [fan_in_layer] * members
+            true_fan_out = fan_out if layer == last and fan_out is not None else [fan_out_layer] * members
             for k in range(members):
-                bound = math.sqrt(6.0 / (true_fan_in[k] + fan_out))
+                bound = math.sqrt(6.0 / (true_fan_in[k] + true_fan_out[k]))
                 weight[k].uniform_(-bound, bound, generator=generator)
+                weight[k, :, true_fan_out[k]:] = 0.0
             self.weights.append(nn.Parameter(weight.to(device)))
-            self.biases.append(nn.Parameter(torch.zeros(members, 1, fan_out, dtype=dtype, device=device)))
+            self.biases.append(nn.Parameter(torch.zeros(members, 1, fan_out_layer, dtype=dtype, device=device)))
 
     @classmethod
     def concatenate(cls, parts: list[EnsembleMLP]) -> EnsembleMLP:

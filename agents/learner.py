@@ -10,6 +10,7 @@ released TF code steps agents one after another). With every MAAL rate zero, M3D
 from __future__ import annotations
 
 import copy
+import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass
 from typing import Any
@@ -181,11 +182,13 @@ class Learner:
         self.spec, self.hp, self.hps, self.dtype, self.device = spec, hps[0], hps, dtype, torch.device(device)
         self.runs = len(runs)
         self.algorithms = [algos[agent] for algos in runs for agent in spec.agents]  # per row
-        n, act = spec.num_agents, spec.act_dim
-        obs_dims = list(spec.obs_dims)
+        n, act = spec.num_agents, spec.action_width
+        obs_dims, act_dims = list(spec.obs_dims), list(spec.act_dims)
         # observations are stored zero-padded to the widest agent's, (N, max_obs): actor i reads row i as it is and
         # the critics read all rows flattened; weights on padding zeros never get a gradient
         self.max_obs = max(obs_dims)
+        # actions likewise, at the widest agent's width A: agent i's Box in its first act_dims[i] entries; where
+        # widths differ, padding logits are -inf (actions exactly 0) and the critics' weights on padding are masked
         critic_in = n * self.max_obs + n * act
         members = [Member(r * n + i, i, spec, hps[r]) for r in range(self.runs) for i in range(n)]
 
@@ -198,20 +201,29 @@ class Learner:
             for j in seen:
                 mask[member.row, j * self.max_obs:(j + 1) * self.max_obs] = 1.0
                 start = n * self.max_obs + j * act
-                mask[member.row, start:start + act] = 1.0
-            critic_fan_in.append(sum(obs_dims[j] for j in seen) + len(seen) * act)
+                mask[member.row, start:start + act_dims[j]] = 1.0
+            critic_fan_in.append(sum(obs_dims[j] + act_dims[j] for j in seen))
         self.critic_mask = None if bool(mask.all()) else mask.to(self.device)
+        # where widths differ: every row's padding entries (K * N, A), True on padding, and its own width (K * N,)
+        self.padding: Tensor | None = None
+        self.own_widths: Tensor | None = None
+        if spec.mixed_widths:
+            widths = torch.tensor(act_dims * self.runs, device=self.device)
+            self.padding = torch.arange(act, device=self.device) >= widths[:, None]
+            self.own_widths = widths.to(dtype)
 
         networks = []
         for r, (hp_r, g) in enumerate(zip(hps, generators, strict=True)):
             kw: dict[str, Any] = {"generator": g, "dtype": dtype, "device": self.device}
             fan_in = critic_fan_in[r * n:(r + 1) * n]
-            actors = EnsembleMLP(n, self.max_obs, hp_r.hidden, act, fan_in=obs_dims, **kw)
+            actor_widths = act_dims if spec.mixed_widths else None
+            actors = EnsembleMLP(n, self.max_obs, hp_r.hidden, act, fan_in=obs_dims, fan_out=actor_widths, **kw)
             critics = EnsembleMLP(n, critic_in, hp_r.hidden, 1, fan_in=fan_in, **kw)
             if hp_r.target_init == "independent":
                 # both released code bases build the targets as networks of their own, randomly initialised like
                 # the online ones and only ever moved by Polyak averaging (there is no initial copy)
-                targets = (EnsembleMLP(n, self.max_obs, hp_r.hidden, act, fan_in=obs_dims, **kw),
+                targets = (EnsembleMLP(n, self.max_obs, hp_r.hidden, act, fan_in=obs_dims, fan_out=actor_widths,
+                                       **kw),
                            EnsembleMLP(n, critic_in, hp_r.hidden, 1, fan_in=fan_in, **kw))
             else:
                 targets = (copy.deepcopy(actors), copy.deepcopy(critics))
@@ -277,8 +289,15 @@ class Learner:
                             for agent in self.spec.agents], 1)
 
     def logits(self, obs: Tensor) -> Tensor:
-        """Every row's logits (K * N, B, A) for the runs' padded observations (K, B, N, max_obs)."""
-        return self.actors(obs.transpose(1, 2).flatten(0, 1))
+        """Every row's logits (K * N, B, A) for the runs' padded observations (K, B, N, max_obs), padding at -inf."""
+        return self.masked(self.actors(obs.transpose(1, 2).flatten(0, 1)), -1)
+
+    def masked(self, logits: Tensor, dim: int, fill: float = -math.inf) -> Tensor:
+        """Logits (K * N, B, A), or feature-major (K * N, A, B) for `dim` 1, with padding entries set to `fill`; -inf
+        makes a (Gumbel-)softmax exactly 0 there. Uniform widths have no padding: the logits themselves."""
+        if self.padding is None:
+            return logits
+        return logits.masked_fill(self.padding[:, None, :] if dim == -1 else self.padding[:, :, None], fill)
 
     def act(self, obs: Tensor, generators: torch.Generator | Sequence[torch.Generator] | None,
             deterministic: bool = False) -> Tensor:
@@ -315,7 +334,7 @@ class Learner:
         The gradients are the explicit products of `agents.ensemble`; no autograd graph is built.
         """
         per_run = [generators] if isinstance(generators, torch.Generator) else list(generators)
-        n, b, act = self.spec.num_agents, self.hp.batch_size, self.spec.act_dim
+        n, b, act = self.spec.num_agents, self.hp.batch_size, self.spec.action_width
         draws = []
         for run, generator in enumerate(per_run):  # each run draws what it draws alone, in the same order
             index = replay.sample_index(run, (n, b), generator)  # learner k's minibatch is row k
@@ -345,7 +364,7 @@ class Learner:
         # Target actor j of a run acts on agent j's next observation in every learner's batch of that run:
         # (K * N, N * b, max_obs).
         next_obs = batch.next_obs.unflatten(0, (runs, n)).flatten(1, 2).transpose(1, 2).flatten(0, 1)
-        next_logits = self.target_actors(next_obs, feature_major=True)
+        next_logits = self.masked(self.target_actors(next_obs, feature_major=True), 1)
         next_actions = gumbel_softmax(next_logits, next_uniform, dim=1)  # (K * N, A, N * b)
         next_actions = next_actions.view(runs, n, -1, n, b).permute(0, 3, 4, 1, 2).reshape(runs * n, b, n, -1)
         target_critics = self.critics_at(self.target_critics, batch.next_obs)
@@ -374,7 +393,7 @@ class Learner:
         logits, hidden = self.actors.from_first_layer(linear(own_obs, self.actors.weights[0], self.actors.biases[0],
                                                              self.actors.one_by_one),
                                                       feature_major=True)
-        own = gumbel_softmax(logits, own_uniform, dim=1)
+        own = gumbel_softmax(self.masked(logits, 1), own_uniform, dim=1)
         actions = batch.actions.contiguous()
         # learner k's own action in its agent's slot
         actions.unflatten(0, (runs, n)).diagonal(dim1=1, dim2=3).copy_(own.unflatten(0, (runs, n)).permute(0, 3, 2, 1))
@@ -386,8 +405,14 @@ class Learner:
         # reaches only the own action, then the softmax of the Gumbel-perturbed logits
         own_grad = critics.own_action_gradient(critic_hidden, torch.full_like(q, -1.0 / b))
         logit_grad = own * (own_grad - (own_grad * own).sum(1, keepdim=True))
-        logit_grad += (2.0 * hp.actor_reg / logits[0].numel()) * logits
-        loss = -q.mean(1) + hp.actor_reg * logits.square().mean((1, 2))
+        if self.own_widths is None:
+            logit_grad += (2.0 * hp.actor_reg / logits[0].numel()) * logits
+            loss = -q.mean(1) + hp.actor_reg * logits.square().mean((1, 2))
+        else:  # the regulariser is the mean over each agent's own logits: padding counts neither in sum nor size
+            logits = self.masked(logits, 1, 0.0)
+            sizes = (self.own_widths * b)[:, None, None]
+            logit_grad += (2.0 * hp.actor_reg / sizes) * logits
+            loss = -q.mean(1) + hp.actor_reg * logits.square().sum((1, 2)) / sizes[:, 0, 0]
         grads = self.actors.gradients(own_obs, hidden, logit_grad, feature_major=True)
         return clip_per_member(grads, hp.grad_clip), loss
 
@@ -401,12 +426,14 @@ class Learner:
     # ---- state -----------------------------------------------------------------------------------------------
 
     def actor_tensors(self, run: int = 0) -> dict[str, Tensor]:
-        """Each agent's actor of run `run` at its true input width: `actor.<agent>.<layer>.weight|bias`."""
+        """Each agent's actor of run `run` at its true input and output widths: `actor.<agent>.<layer>.weight|bias`."""
         tensors = {}
+        last = len(self.actors.weights) - 1
         for i, agent in enumerate(self.spec.agents):
             row = run * self.spec.num_agents + i
             for layer, (weight, bias) in enumerate(zip(self.actors.weights, self.actors.biases, strict=True)):
                 rows = self.spec.obs_dims[i] if layer == 0 else weight.shape[1]
-                tensors[f"actor.{agent}.{layer}.weight"] = weight[row, :rows].detach().contiguous()
-                tensors[f"actor.{agent}.{layer}.bias"] = bias[row, 0].detach().contiguous()
+                columns = self.spec.act_dims[i] if layer == last else weight.shape[2]
+                tensors[f"actor.{agent}.{layer}.weight"] = weight[row, :rows, :columns].detach().contiguous()
+                tensors[f"actor.{agent}.{layer}.bias"] = bias[row, 0, :columns].detach().contiguous()
         return tensors

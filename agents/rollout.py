@@ -49,12 +49,14 @@ def seed_streams(seed: int) -> list[int]:
 
 
 def learned_part(spec: ScenarioSpec, agents: Sequence[str]) -> ScenarioSpec:
-    """The scenario as a learner of only `agents` sees it: their names and observation sizes; the learner's
-    updates then cost those agents only."""
+    """The scenario as a learner of only `agents` sees it: their names, observation sizes and action spaces (which
+    follow from whether each moves and speaks); the learner's updates then cost those agents only."""
     if tuple(agents) == spec.agents:
         return spec
+    rows = [spec.agents.index(a) for a in agents]
     return replace(spec, agents=tuple(agents), normal_team=tuple(a for a in spec.normal_team if a in agents),
-                   obs_dims=tuple(spec.obs_dims[spec.agents.index(a)] for a in agents))
+                   obs_dims=tuple(spec.obs_dims[i] for i in rows), speaks=tuple(spec.speaks[i] for i in rows),
+                   bodies=replace(spec.bodies, movable=tuple(spec.bodies.movable[i] for i in rows)))
 
 
 def own_rewards(env: BatchedEnv, rewards: Mapping[str, Tensor], agents: Sequence[str]) -> Tensor:
@@ -95,8 +97,8 @@ class Rollout:
         self.learner = Learner(learned_part(spec, learned), [dict(a) for a in algorithms], list(hp),
                                [torch.Generator().manual_seed(s[0]) for s in streams], device=torch_device,
                                compile=compile)
-        self.replay = ReplayBuffer(hp[0].buffer_size, len(learned), self.learner.max_obs, spec.act_dim,
-                                   device=torch_device, runs=self.runs)
+        self.replay = ReplayBuffer(hp[0].buffer_size, len(learned), self.learner.max_obs,
+                                   self.learner.spec.action_width, device=torch_device, runs=self.runs)
         self.envs: dict[int, BatchedEnv] = {}
         self.episodes = self.transitions = self.update_rounds = 0
         self.diverged: dict[int, str] = {}  # run -> what happened
@@ -124,10 +126,13 @@ class Rollout:
                        for r, team in enumerate(self.frozen)]
             env = self.env(worlds)
             box = env.discrete_actions  # agent i's discrete action k, as the env steps it: box[i, k]
-            frozen = {agent: torch.cat([box[env.agents.index(agent), actions[agent]] if agent in team.discrete_agents
-                                        else actions[agent]
+            # each agent's own Box: its slice of the world action, or the first act_dims entries of its padded row
+            seats = {agent: (env.agents.index(agent), env.action_slices[env.agents.index(agent)],
+                             env.act_dims[agent]) for agent in per_run[0]}
+            frozen = {agent: torch.cat([box[i, actions[agent]][:, part] if agent in team.discrete_agents
+                                        else actions[agent][:, :width]
                                         for actions, team in zip(per_run, self.frozen, strict=True)])
-                      for agent in per_run[0]}
+                      for agent, (i, part, width) in seats.items()}
         actions = self.learner.act(learner_obs, self.act_generators)
         if self.diverged:
             actions[list(self.diverged)] = 0.0
@@ -138,9 +143,11 @@ class Rollout:
                     self.stop(run, "non-finite actions")
                 actions[list(self.diverged)] = 0.0
         stacked = actions.flatten(0, 1)  # (K * B, N, A), the env's worlds
-        if frozen is None:
+        if frozen is None and not self.spec.mixed_widths:
             return stacked, actions
-        return {**frozen, **dict(zip(self.learned, stacked.unbind(1), strict=True))}, actions
+        widths = self.learner.spec.act_dims  # each learned agent's own Box: the first act_dims entries of its row
+        own = {agent: row[:, :width] for agent, row, width in zip(self.learned, stacked.unbind(1), widths, strict=True)}
+        return {**(frozen or {}), **own}, actions
 
     def stop(self, run: int, why: str) -> None:
         if run not in self.diverged:

@@ -15,6 +15,7 @@ Box action mpe2 makes of it (`BatchedEnv.discrete_actions`, which follows the wo
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Protocol
@@ -76,22 +77,30 @@ class TeamPolicy:
         self.discrete_agents = [agent for agent in self.agents if checkpoint.discrete(agent)]
         self.obs_dims = {a.name: a.obs_dim for a in checkpoint.agents}
         self.max_obs = max(self.obs_dims[agent] for agent in self.agents)
-        self.network = EnsembleMLP(len(self.agents), self.max_obs, checkpoint.hidden, checkpoint.spec.act_dim,
+        # every agent's logits at the scenario's action width A, its own in the first act_dim entries; where the
+        # widths differ, padding logits are -inf, so softmax and argmax never give it weight
+        spec = checkpoint.spec
+        self.network = EnsembleMLP(len(self.agents), self.max_obs, checkpoint.hidden, spec.action_width,
                                    dtype=dtype, device=device).requires_grad_(False)
         for k, agent in enumerate(self.agents):
             for layer, (weight, bias) in enumerate(checkpoint.layers(agent)):
-                self.network.weights[layer][k].zero_()[: weight.shape[0]] = weight.to(dtype)
-                self.network.biases[layer][k, 0] = bias.to(dtype)
+                self.network.weights[layer][k].zero_()[: weight.shape[0], : weight.shape[1]] = weight.to(dtype)
+                self.network.biases[layer][k].zero_()[0, : bias.shape[0]] = bias.to(dtype)
+        widths = torch.tensor([spec.act_dims[spec.agents.index(agent)] for agent in self.agents], device=device)
+        self.padding = ((torch.arange(spec.action_width, device=device) >= widths[:, None])[:, None]
+                        if spec.mixed_widths else None)
 
     @property
     def algorithm(self) -> str:
         return self.checkpoint.algorithm(self.side) if self.side != "all" else "mixed"
 
     def logits(self, obs: dict[str, Tensor]) -> Tensor:
-        """(K, B, act_dim) for the team's K agents; differentiable in the observations (the weights are not)."""
+        """(K, B, A) for the team's K agents, -inf on padding; differentiable in the observations (the weights
+        are not)."""
         padded = torch.stack([torch.nn.functional.pad(obs[agent], (0, self.max_obs - obs[agent].shape[-1]))
                               for agent in self.agents])
-        return self.network(padded)
+        logits = self.network(padded)
+        return logits if self.padding is None else logits.masked_fill(self.padding, -math.inf)
 
     @torch.no_grad()
     def act(self, obs: dict[str, Tensor], generator: torch.Generator | None = None,

@@ -39,7 +39,7 @@ from arena.errors import ArenaError, SettingsError
 from arena.files import OutputError, write_json, write_rows
 from arena.locks import output_folder
 from arena.profiles import get_profile, profile_setting
-from arena.scenarios import ENGINE_NAMES, get
+from arena.scenarios import get
 from arena.settings import setting
 
 __all__ = ["BatchError", "Diverged", "Progress", "Runs", "TrainConfig", "batch_problem", "saved_episodes", "train",
@@ -73,10 +73,6 @@ class TrainConfig:
 
     def __post_init__(self) -> None:
         spec = get(self.scenario)
-        if len(set(spec.act_dims)) > 1:  # the learners lay every agent's action out at one width
-            trainable = ", ".join(n for n in ENGINE_NAMES if len(set(get(n).act_dims)) == 1)
-            raise SettingsError(f"{spec.name}'s agents act with different widths {spec.act_dims}; training takes "
-                                f"scenarios whose agents act alike: {trainable}")
         object.__setattr__(self, "scenario", spec.name)
         get_profile(self.profile)
         check_device(self.device)
@@ -141,7 +137,7 @@ def batch_problem(configs: Sequence[TrainConfig], names: Sequence[str]) -> str |
 def batch_bytes(configs: Sequence[TrainConfig]) -> int:
     """The memory a batch's replays take once filled (the networks and optimisers are a rounding error)."""
     spec = get(configs[0].scenario)
-    width = ReplayBuffer.row_bytes(spec.num_agents, max(spec.obs_dims), spec.act_dim)
+    width = ReplayBuffer.row_bytes(spec.num_agents, max(spec.obs_dims), spec.action_width)
     return sum(min(c.hp.buffer_size, c.episodes * MAX_CYCLES) * width for c in configs)
 
 

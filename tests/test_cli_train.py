@@ -50,7 +50,6 @@ def test_seeds_in_parallel_and_mixed_teams(tmp_path) -> None:
     (["--env", "keep-away", "--episodes", "-5"], "episodes must be a positive integer"),
     (["--env", "keep-away", "--algo", "td3"], "unknown algorithm 'td3'"),
     (["--env", "simple_line"], "unknown scenario 'simple_line'"),
-    (["--env", "simple_world_comm"], "world-communication's agents act with different widths"),
     (["--env", "keep-away", "--alpha", "abc"], "Invalid value for '--alpha'"),
     (["--env", "keep-away", "--out", "pyproject.toml"], "is a file"),
     (["--env", "keep-away", "--out", "/proc/arena"], "cannot write to the output folder"),

@@ -292,6 +292,8 @@ NORMAL_TEAMS = {
     "physical-deception": {"agent_0", "agent_1"},
     "predator-prey": {"adversary_0", "adversary_1", "adversary_2"},
     "cooperative-navigation": {"agent_0", "agent_1", "agent_2"},  # mpe2's simple_spread: no adversary
+    "cooperative-communication": {"speaker_0", "listener_0"},  # simple_speaker_listener: no adversary
+    "world-communication": {"leadadversary_0", "adversary_0", "adversary_1", "adversary_2"},
 }
 
 
@@ -507,3 +509,189 @@ def test_simultaneous_updates_against_the_released_agent_by_agent_order(algo: st
             # the first agent's round is the same computation in both orders (up to the last bits of Adam's
             # first, sign-like step on near-zero gradients)
             assert relative[0] < 1e-6 and (relative[1:] > 1e-7).all() and (relative < bound).all(), relative.tolist()
+
+
+# ---- agents of different action widths -------------------------------------------------------------------------
+
+
+class UnpaddedOracle:
+    """Every agent's actor and critic as a network of its own true widths (no padding anywhere), started from a
+    padded learner's real weights, stepped with autograd and Adams of their own: what a mixed-width learner's
+    rows must equal. Agent j's action is its own a_j entries; a critic reads every agent's observation (as the
+    replay stores it) and every agent's own action, side by side."""
+
+    def __init__(self, learner: Learner) -> None:
+        spec, hp = learner.spec, learner.hp
+        self.learner, self.widths = learner, list(spec.act_dims)
+        n, a, obs = spec.num_agents, spec.action_width, learner.max_obs
+        real = torch.cat([torch.ones(n * obs, dtype=torch.bool)]
+                         + [torch.arange(a) < width for width in self.widths])  # the critic's real input rows
+        self.nets = {}
+        for name in ("actors", "critics", "target_actors", "target_critics"):
+            ensemble, per_agent = getattr(learner, name), []
+            for i in range(n):
+                layers = []
+                for layer, (weight, bias) in enumerate(zip(ensemble.weights, ensemble.biases, strict=True)):
+                    w, b = weight[i].detach().clone(), bias[i, 0].detach().clone()
+                    if name.endswith("actors") and layer == 0:
+                        w = w[: spec.obs_dims[i]]
+                    if name.endswith("actors") and layer == len(ensemble.weights) - 1:
+                        w, b = w[:, : self.widths[i]], b[: self.widths[i]]
+                    if name.endswith("critics") and layer == 0:
+                        w = w[real]
+                    layers.append((w.requires_grad_(True), b.requires_grad_(True)))
+                per_agent.append(layers)
+            self.nets[name] = per_agent
+        self.adams = {name: [torch.optim.Adam([p for layer in agent for p in layer], lr=lr)
+                             for agent in self.nets[name]]
+                      for name, lr in (("actors", hp.lr_actor), ("critics", hp.lr_critic))}
+
+    @staticmethod
+    def run(layers: list, x: torch.Tensor) -> torch.Tensor:
+        for k, (w, b) in enumerate(layers):
+            x = x @ w + b
+            x = x.relu() if k < len(layers) - 1 else x
+        return x
+
+    def logits(self, name: str, i: int, obs: torch.Tensor) -> torch.Tensor:
+        return self.run(self.nets[name][i], obs[..., : self.learner.spec.obs_dims[i]])
+
+    def q(self, name: str, k: int, obs: torch.Tensor, actions: list[torch.Tensor]) -> torch.Tensor:
+        """Learner k's Q at obs (b, N, max_obs) and each agent's own action (b, a_j); a DDPG learner reads only
+        its own observation and action."""
+        ddpg = self.learner.algorithms[k] == "ddpg"
+        keep = [not ddpg or j == k for j in range(len(actions))]
+        obs = obs * torch.tensor(keep, dtype=obs.dtype)[:, None]
+        parts = [obs.flatten(1)] + [act if kept else act * 0 for act, kept in zip(actions, keep, strict=True)]
+        return self.run(self.nets[name][k], torch.cat(parts, -1))[:, 0]
+
+    def perturb(self, name: str, k: int, obs: torch.Tensor, actions: list[torch.Tensor], rates: torch.Tensor
+                ) -> list[torch.Tensor]:
+        steps = self.learner.hp.maal_steps
+        eps = [torch.zeros_like(act) for act in actions]
+        for _ in range(steps):
+            point = [(act.detach() + e).requires_grad_(True) for act, e in zip(actions, eps, strict=True)]
+            grads = torch.autograd.grad(-self.q(name, k, obs, point).mean(), point)
+            eps = [e + (rates[k, j] / steps) * g / g.square().sum(-1, keepdim=True).clamp_min(1e-12).sqrt()
+                   for j, (e, g) in enumerate(zip(eps, grads, strict=True))]
+        return [act + e.detach() for act, e in zip(actions, eps, strict=True)]
+
+    def step(self, name: str, k: int, loss: torch.Tensor) -> None:
+        params = [p for layer in self.nets[name][k] for p in layer]
+        grads = torch.autograd.grad(loss, params)
+        for param, grad in zip(params, grads, strict=True):  # tf.clip_by_norm per variable
+            param.grad = grad * (self.learner.hp.grad_clip / grad.norm().clamp_min(self.learner.hp.grad_clip))
+        self.adams[name][k].step()
+
+    def round(self, replay: ReplayBuffer, generator: torch.Generator) -> None:
+        """Learner.update's round, drawing its random numbers in its order; each agent uses the first a_j
+        entries of its noise."""
+        learner, hp = self.learner, self.learner.hp
+        n, b, a, widths = learner.spec.num_agents, hp.batch_size, learner.spec.action_width, self.widths
+        batch = replay.split(replay.sample((n, b), generator))
+        next_uniform = torch.rand((n, a, n * b), generator=generator, dtype=learner.dtype)
+        own_uniform = torch.rand((n, a, b), generator=generator, dtype=learner.dtype)
+        critic_rates, actor_rates = oracle_rates(learner)
+        for k in range(n):  # critic k on learner k's minibatch
+            next_actions = [gumbel_softmax(self.logits("target_actors", j, batch.next_obs[k, :, j]),
+                                           next_uniform[j, : widths[j], k * b:(k + 1) * b].T).detach()
+                            for j in range(n)]
+            if critic_rates[k].any():
+                next_actions = self.perturb("target_critics", k, batch.next_obs[k], next_actions, critic_rates)
+            target = batch.rewards[k, :, k] + hp.gamma * self.q("target_critics", k, batch.next_obs[k], next_actions)
+            buffer = [batch.actions[k, :, j, : widths[j]] for j in range(n)]
+            self.step("critics", k, (self.q("critics", k, batch.obs[k], buffer) - target.detach()).square().mean())
+        for k in range(n):  # actor k, under the critics as they stepped
+            logits = self.logits("actors", k, batch.obs[k, :, k])
+            actions = [batch.actions[k, :, j, : widths[j]] for j in range(n)]
+            actions[k] = gumbel_softmax(logits, own_uniform[k, : widths[k]].T)
+            if actor_rates[k].any():
+                actions = self.perturb("critics", k, batch.obs[k], actions, actor_rates)
+            loss = -self.q("critics", k, batch.obs[k], actions).mean() + hp.actor_reg * logits.square().mean()
+            self.step("actors", k, loss)
+        with torch.no_grad():
+            for target, online in (("target_critics", "critics"), ("target_actors", "actors")):
+                for t_agent, o_agent in zip(self.nets[target], self.nets[online], strict=True):
+                    for t_layer, o_layer in zip(t_agent, o_agent, strict=True):
+                        for t, o in zip(t_layer, o_layer, strict=True):
+                            t.lerp_(o, hp.tau)
+
+
+def mixed_replay(learner: Learner, n: int = 600) -> ReplayBuffer:
+    """Random transitions in the padded layout: each agent's action a softmax over its own entries, 0 beyond."""
+    spec, g = learner.spec, torch.Generator().manual_seed(1)
+    a = spec.action_width
+    padding = torch.arange(a) >= torch.tensor(spec.act_dims)[:, None]
+    replay = ReplayBuffer(n, spec.num_agents, learner.max_obs, a, dtype=learner.dtype)
+    obs, next_obs = (torch.randn(n, spec.num_agents, learner.max_obs, generator=g, dtype=learner.dtype)
+                     * learner_pad(learner).to(learner.dtype) for _ in range(2))
+    actions = torch.softmax(torch.randn(n, spec.num_agents, a, generator=g, dtype=learner.dtype)
+                            .masked_fill(padding, -torch.inf), -1)
+    replay.add(Batch(obs, actions, torch.randn(n, spec.num_agents, generator=g, dtype=learner.dtype), next_obs))
+    return replay
+
+
+@pytest.mark.parametrize(("scenario", "algorithms", "hp"), [
+    ("cooperative-communication", "m3ddpg", {"alpha": 0.1}),
+    ("world-communication", {"leadadversary_0": "m3ddpg", "adversary_0": "maddpg", "adversary_1": "ddpg",
+                             "adversary_2": "m3ddpg", "agent_0": "m3ddpg", "agent_1": "maddpg"},
+     {"alpha": 0.1, "alpha_team": 0.01, "maal_steps": 2}),
+])
+def test_a_mixed_width_update_round_equals_unpadded_networks(scenario: str, algorithms: str | dict[str, str],
+                                                             hp: dict) -> None:
+    """Agents of different Box widths, laid out at the widest: two update rounds of the padded learner equal
+    autograd on networks of each agent's own widths (float64), and nothing on the padding ever moves: the
+    actors' padded output columns stay 0 and the critics' first-layer rows on padded actions keep their values."""
+    spec = get(scenario)
+    algos = algorithms if isinstance(algorithms, dict) else dict.fromkeys(spec.agents, algorithms)
+    learner = Learner(spec, algos, Hyperparameters(batch_size=32, hidden=(16, 16), **hp),
+                      torch.Generator().manual_seed(0), dtype=torch.float64)
+    oracle = UnpaddedOracle(learner)
+    replay = mixed_replay(learner)
+    critic_rows = learner.critics.weights[0].detach().clone()
+    explicit, plain = torch.Generator().manual_seed(5), torch.Generator().manual_seed(5)
+    for _ in range(2):
+        learner.update(replay, explicit)
+        oracle.round(replay, plain)
+    fresh = UnpaddedOracle(learner)  # the learner's real weights, sliced as the oracle's were at the start
+    for name in oracle.nets:
+        for mine, expected in zip(fresh.nets[name], oracle.nets[name], strict=True):
+            for (w, b), (w_o, b_o) in zip(mine, expected, strict=True):
+                torch.testing.assert_close(w, w_o, rtol=1e-9, atol=1e-11)
+                torch.testing.assert_close(b, b_o, rtol=1e-9, atol=1e-11)
+    n, a = spec.num_agents, spec.action_width
+    padding = torch.arange(a) >= torch.tensor(spec.act_dims)[:, None]  # (N, A)
+    for actors in (learner.actors, learner.target_actors):
+        assert (actors.weights[-1].transpose(1, 2)[padding] == 0).all()
+        assert (actors.biases[-1][:, 0][padding] == 0).all()
+    rows = torch.cat([torch.zeros(n * learner.max_obs, dtype=torch.bool), padding.flatten()])
+    after = learner.critics.weights[0]  # (the targets' padded rows are masked too; Polyak moves them, unused)
+    assert torch.equal(critic_rows[:, rows], after[:, rows]) and not torch.equal(critic_rows[:, ~rows], after[:, ~rows])
+    # the padded actions the learner acts with are exactly 0, and each agent's own entries sum to 1
+    acted = learner.act(replay.split(replay.rows[0, :8]).obs[None], torch.Generator().manual_seed(3))[0]
+    assert (acted[:, padding] == 0).all()
+    torch.testing.assert_close(acted.sum(-1), torch.ones(8, n, dtype=torch.float64))
+
+
+def test_mixed_width_networks_start_as_their_own_widths_would() -> None:
+    """Glorot bounds from each agent's true widths: the actors' output layer from its own fan-out (its padded
+    columns zero), the critics' first layer from the real inputs they read (DDPG: its own observation and action
+    only), drawn in the learner's order from its generator."""
+    spec = get("world-communication")
+    algos = {**dict.fromkeys(spec.agents, "maddpg"), "adversary_1": "ddpg"}
+    hidden = (8, 8)
+    learner = Learner(spec, algos, Hyperparameters(hidden=hidden), torch.Generator().manual_seed(0))
+    widths, obs = list(spec.act_dims), list(spec.obs_dims)
+    n, a, max_obs = spec.num_agents, spec.action_width, max(obs)
+    fan_in = [sum(obs) + sum(widths) if algos[agent] != "ddpg" else obs[i] + widths[i]
+              for i, agent in enumerate(spec.agents)]
+    g = torch.Generator().manual_seed(0)
+    actors = EnsembleMLP(n, max_obs, hidden, a, fan_in=obs, fan_out=widths, generator=g)
+    critics = EnsembleMLP(n, n * max_obs + n * a, hidden, 1, fan_in=fan_in, generator=g)
+    for mine, expected in ((learner.actors, actors), (learner.critics, critics)):
+        for w, w_e in zip(mine.weights, expected.weights, strict=True):
+            assert torch.equal(w, w_e)
+    last = actors.weights[-1]
+    for i, width in enumerate(widths):
+        bound = (6.0 / (hidden[-1] + width)) ** 0.5
+        assert (last[i, :, width:] == 0).all() and last[i, :, :width].abs().max() <= bound

@@ -223,11 +223,9 @@ def test_sized_configurations(tmp_path: Path) -> None:
         configs.save(tmp_path / "sized.npz")
 
 
-def test_scenarios_whose_agents_act_with_different_widths_do_not_train() -> None:
+def test_scenarios_whose_agents_act_with_different_widths_train() -> None:
     from agents.training import TrainConfig
 
-    with pytest.raises(ValueError, match=r"world-communication's agents act with different widths \(9, 5,"):
-        TrainConfig("simple_world_comm")
-    with pytest.raises(ValueError, match=r"cooperative-communication's agents act with different widths"):
-        TrainConfig("simple_speaker_listener")
+    assert TrainConfig("simple_world_comm").scenario == "world-communication"
+    assert TrainConfig("simple_speaker_listener").scenario == "cooperative-communication"
     assert TrainConfig("simple_spread").scenario == "cooperative-navigation"  # a cooperative scenario trains

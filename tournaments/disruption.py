@@ -36,6 +36,7 @@ from typing import Any, NamedTuple, Protocol
 import pandas as pd
 import torch
 from torch import Tensor
+from torch.nn import functional
 
 from agents.checkpoint import Checkpoint, checkpoint_meta, write_checkpoint
 from agents.learner import Hyperparameters, Learner
@@ -106,15 +107,19 @@ class LearnerTeam:
 
     outputs_actions = False
 
-    def __init__(self, learner: Learner, run: int = 0) -> None:
+    def __init__(self, learner: Learner, run: int = 0, width: int | None = None) -> None:
+        """`width`: the scenario's action width, where it is wider than the learned agents' (the evaluator masks
+        every agent's padding)."""
         self.learner = learner
         self.agents = list(learner.spec.agents)
         self.discrete_agents: list[str] = []  # learners act with Box actions
         n = learner.spec.num_agents
         self.actors = learner.actors.members(slice(run * n, (run + 1) * n))
+        self.extra = 0 if width is None else width - learner.spec.action_width
 
     def logits(self, obs: dict[str, Tensor]) -> Tensor:
-        return self.actors(self.learner.pad_observations(obs)[None].transpose(1, 2).flatten(0, 1))
+        logits = self.actors(self.learner.pad_observations(obs)[None].transpose(1, 2).flatten(0, 1))
+        return functional.pad(logits, (0, self.extra)) if self.extra else logits
 
 
 def zero_sum(env: BatchedEnv, rewards: Mapping[str, Tensor], learners: int) -> Tensor:
@@ -141,7 +146,7 @@ class Disruptors(Rollout):
                          deterministic_frozen=settings.deterministic,
                          objective=lambda env, rewards: zero_sum(env, rewards, learners))
         self.victim_checkpoints, self.seeds, self.settings = list(victims), list(seeds), settings
-        self.teams = [LearnerTeam(self.learner, run) for run in range(len(victims))]
+        self.teams = [LearnerTeam(self.learner, run, spec.action_width) for run in range(len(victims))]
 
     def evaluate(self, run: int, count: int) -> EpisodeReturns:
         return evaluate(self.spec.name, *disruption_teams(self.spec, self.victims[run], self.teams[run]),

@@ -69,8 +69,9 @@ class EvaluationSettings:
 def uniforms(scenario: str, noise_seed: int) -> Tensor:
     spec = get(scenario)
     generator = torch.Generator().manual_seed(noise_seed)
-    # drawn in float64 once, so float32 and float64 evaluations see the same noise up to rounding
-    return torch.rand((SET_SIZE, MAX_CYCLES, spec.num_agents, spec.act_dim), generator=generator,
+    # drawn in float64 once, so float32 and float64 evaluations see the same noise up to rounding; at the widest
+    # agent's width where widths differ (the noise on an agent's padding is never used)
+    return torch.rand((SET_SIZE, MAX_CYCLES, spec.num_agents, spec.action_width), generator=generator,
                       dtype=torch.float64)
 
 
@@ -79,6 +80,15 @@ def gumbel_noise(scenario: str, noise_seed: int, lo: int, hi: int, dtype: torch.
     """-log(-log U) for configurations lo..hi-1, laid out (steps, N, B, A) for the stacked logits."""
     u = uniforms(get(scenario).name, noise_seed)[lo:hi].permute(1, 2, 0, 3)
     return (-torch.log(-torch.log(u))).to(dtype=dtype, device=device).contiguous()
+
+
+def own_boxes(env: BatchedEnv, rows: Sequence[int], world: Tensor, width: int) -> Tensor:
+    """World actions (D, B, world width) of agents `rows` as each one's own Box, in the padded layout (D, B, width)."""
+    boxes = world.new_zeros(*world.shape[:2], width)
+    for k, i in enumerate(rows):
+        own = world[k, :, env.action_slices[i]]
+        boxes[k, :, : own.shape[-1]] = own
+    return boxes
 
 
 @dataclass(frozen=True)
@@ -118,6 +128,9 @@ def evaluate(scenario: str, normal: Team, adversary: Team, settings: EvaluationS
     acting = [spec.agents.index(agent) for team in (normal, adversary) if team.outputs_actions for agent in team.agents]
     discrete = [spec.agents.index(agent) for team in (normal, adversary) for agent in team.discrete_agents]
     discrete_rows = torch.tensor(discrete, dtype=torch.long)[:, None]  # each agent indexes its own table
+    # agents of different widths: padding logits at -inf, and each agent's own Box stepped as a dict
+    widths = torch.tensor(spec.act_dims, device=device)[:, None, None]
+    padding = torch.arange(spec.action_width, device=device) >= widths if spec.mixed_widths else None  # (N, 1, A)
     shifts = [shift for threat in threats if (shift := threat.dynamics(spec)) is not None]
     if len(shifts) > 1:
         raise SettingsError(f"{spec.name}: one threat at a time may shift the physics")
@@ -142,15 +155,19 @@ def evaluate(scenario: str, normal: Team, adversary: Team, settings: EvaluationS
                     obs = threat.observe(obs, episode)
                 episode.obs = obs
                 logits = torch.cat((normal.logits(obs), adversary.logits(obs)))[order]  # (N, B, A)
-                noisy = logits if noise is None else logits + noise[t]
+                masked = logits if padding is None else logits.masked_fill(padding, -math.inf)
+                noisy = masked if noise is None else masked + noise[t]
                 actions = softmax(noisy)
                 if discrete:  # a categorical sample under the same noise (Gumbel-max), or the argmax: its Box action
-                    actions[discrete] = env.discrete_actions[discrete_rows, noisy[discrete].argmax(-1)]
+                    boxes = env.discrete_actions[discrete_rows, noisy[discrete].argmax(-1)]
+                    actions[discrete] = boxes if padding is None else own_boxes(env, discrete, boxes, spec.action_width)
                 if acting:  # the noise stays aligned with the agents whatever the teams output
                     actions[acting] = logits[acting]
                 for threat in threats:
                     actions = threat.act(actions, episode)
-                step = env.step(actions.transpose(0, 1))
+                step = env.step(actions.transpose(0, 1) if padding is None else
+                                {agent: actions[i, :, :width] for i, (agent, width)
+                                 in enumerate(zip(spec.agents, spec.act_dims, strict=True))})
                 rewards = torch.stack([step.rewards[agent] for agent in spec.agents])
                 returns += rewards
                 obs = step.obs

@@ -86,10 +86,11 @@ def reference_evaluate(scenario: str, normal_team: Team, adversary_team: Team, c
                             continue
                         if not deterministic:
                             logits = logits + gumbel[t, agents.index(agent)].to(torch_dtype)
+                        width = spec.act_dims[agents.index(agent)]  # its own Box: the padded layout's first entries
                         if agent in team.discrete_agents:  # mpe2's discrete action k moves as its one-hot Box action
-                            actions[agent] = np.eye(spec.act_dim, dtype=numpy_dtype)[int(logits.argmax())]
+                            actions[agent] = np.eye(width, dtype=numpy_dtype)[int(logits.argmax())]
                             continue
-                        actions[agent] = softmax(logits).numpy().astype(numpy_dtype)
+                        actions[agent] = softmax(logits)[:width].numpy().astype(numpy_dtype)
                 returned, rewards, *_ = env.step(actions)
                 for agent in agents:
                     returns[agent] += float(rewards[agent])

@@ -64,7 +64,7 @@ def seated_teams(spec: ScenarioSpec, seating: Seating, first: Team, second: Team
     normal side) and `second` (the second's `partner_side`)."""
     if not cooperative(spec):
         return first, second
-    return Lineup(Seated(first, seating.first), Seated(second, seating.second)), NoTeam(spec.act_dim)
+    return Lineup(Seated(first, seating.first), Seated(second, seating.second)), NoTeam(spec.action_width)
 
 
 def disruption_teams(spec: ScenarioSpec, frozen: Team, disruptor: Team) -> tuple[Team, Team]:
@@ -72,7 +72,7 @@ def disruption_teams(spec: ScenarioSpec, frozen: Team, disruptor: Team) -> tuple
     disruptor is the adversary in a mixed scenario, and sits among the frozen members in a cooperative one."""
     if not cooperative(spec):
         return frozen, disruptor
-    return Lineup(frozen, disruptor), NoTeam(spec.act_dim)
+    return Lineup(frozen, disruptor), NoTeam(spec.action_width)
 
 
 def seat_folder(spec: ScenarioSpec, agents: tuple[str, ...]) -> str:

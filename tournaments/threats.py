@@ -311,7 +311,7 @@ class ActionTremble(Threat):
 
     def act(self, actions: Tensor, episode: Episode) -> Tensor:
         rows = episode.rows(self.agents(episode.spec))
-        draws = episode.draws("tremble", 1 + episode.spec.act_dim, "uniform")[rows]
+        draws = episode.draws("tremble", 1 + episode.spec.action_width, "uniform")[rows]
         out = actions.clone()
         out[rows] = torch.where(draws[..., :1] < self.strength, draws[..., 1:], actions[rows])
         return out
@@ -328,7 +328,7 @@ class ActionNoise(Threat):
     def act(self, actions: Tensor, episode: Episode) -> Tensor:
         rows = episode.rows(self.agents(episode.spec))
         out = actions.clone()
-        out[rows] = actions[rows] + self.strength * episode.draws("action", episode.spec.act_dim)[rows]
+        out[rows] = actions[rows] + self.strength * episode.draws("action", episode.spec.action_width)[rows]
         return out
 
 
@@ -372,7 +372,7 @@ class RandomFault(TeammateFault):
     name = "fault-random"
 
     def failed(self, episode: Episode, healthy: Tensor) -> Tensor:
-        return episode.draws("fault", episode.spec.act_dim, "uniform")[episode.spec.agents.index(str(self.agent))]
+        return episode.draws("fault", episode.spec.action_width, "uniform")[episode.spec.agents.index(str(self.agent))]
 
 
 @register

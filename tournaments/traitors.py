@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Any, ClassVar
 import numpy as np
 import torch
 from torch import Tensor
+from torch.nn import functional
 
 from agents.checkpoint import Checkpoint, checkpoint_meta
 from agents.ensemble import EnsembleMLP
@@ -54,7 +55,8 @@ class Traitors(Rollout):
                          deterministic_frozen=settings.deterministic,
                          objective=lambda env, rewards: zero_sum(env, rewards, 1))
         self.agent, self.victim_checkpoints, self.seeds, self.settings = agent, list(victims), list(seeds), settings
-        self.teams = [Lineup(mates, LearnerTeam(self.learner, run)) for run, mates in enumerate(self.mates)]
+        self.teams = [Lineup(mates, LearnerTeam(self.learner, run, spec.action_width))
+                      for run, mates in enumerate(self.mates)]
 
     def evaluate(self, run: int, count: int) -> EpisodeReturns:
         return evaluate(self.spec.name, self.teams[run], self.opponents[run], self.settings.evaluation(count))
@@ -166,12 +168,14 @@ class Traitor(Threat):
         if self.tensors is None or self.agent is None:
             raise ThreatError(f"{self.name}: evaluate the threat `prepare` made for each team")
         key = f"{self.label}:network"
-        if key not in episode.memory:
-            episode.memory[key] = traitor_network(self.tensors, self.agent, self.hidden, episode.spec.act_dim,
-                                                  episode.dtype, episode.device)
         row = episode.spec.agents.index(self.agent)
+        width = episode.spec.act_dims[row]  # the traitor's own Box, padded with zeros to the actions' width
+        if key not in episode.memory:
+            episode.memory[key] = traitor_network(self.tensors, self.agent, self.hidden, width, episode.dtype,
+                                                  episode.device)
         logits = episode.memory[key](episode.obs[self.agent][None])[0]
-        betrayal = softmax(logits if episode.noise is None else logits + episode.noise[row])
+        betrayal = softmax(logits if episode.noise is None else logits + episode.noise[row][..., :width])
+        betrayal = functional.pad(betrayal, (0, actions.shape[-1] - width))
         takes_over = episode.draws("traitor", 1, "uniform")[row] < self.strength
         out = actions.clone()
         out[row] = torch.where(takes_over, betrayal, actions[row])

@@ -84,6 +84,17 @@ class ScenarioSpec:
             raise ValueError(f"{self.name}'s agents act with different widths {self.act_dims}; use spec.act_dims")
         return widths.pop()
 
+    @property
+    def action_width(self) -> int:
+        """The width the learners, teams and evaluator lay every agent's action out at: the widest agent's, each
+        agent's own Box in its first act_dims[i] entries (= act_dim where the agents act alike)."""
+        return max(self.act_dims)
+
+    @property
+    def mixed_widths(self) -> bool:
+        """Whether the agents act with Boxes of different widths, so the padded layout has padding to mask."""
+        return len(set(self.act_dims)) > 1
+
     def role(self, agent: str) -> str:
         return "normal" if agent in self.normal_team else "adversary"
 
