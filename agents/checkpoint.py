@@ -421,7 +421,7 @@ def _onnx_actors(directory: Path, meta: dict[str, Any], spec: ScenarioSpec, expe
         dims = [spec.obs_dims[spec.agents.index(agent)] for agent in entry["agents"]]
         if entry["layout"] == "agent" and len(set(dims)) > 1:
             raise CheckpointError(f"{meta_path}: {entry['file']} is shared by agents of different observation sizes")
-        actor = read_actor(directory / entry["file"], max(dims), spec.act_dim,
+        actor = read_actor(directory / entry["file"], max(dims), spec.act_dims[spec.agents.index(entry["agents"][0])],
                            len(dims) if entry["layout"] == "side" else None, data=models[entry["file"]])
         if actor.layout != entry["layout"]:
             raise CheckpointError(f"{meta_path}: {entry['file']} has the {actor.layout} layout, meta.json says "

@@ -97,7 +97,11 @@ def _sources(spec: ScenarioSpec, models: Mapping[str, str | Path]) -> list[Sourc
             raise SettingsError(f"unknown agent or side {key!r} for {spec.name}: its agents are "
                              f"{', '.join(spec.agents)}, its sides normal and adversary")
         agents = [key] if key in spec.agents else sides[key]
-        actor = read_actor(path, max(dims[a] for a in agents), spec.act_dim, len(agents) if key in sides else None)
+        widths = {spec.act_dims[spec.agents.index(a)] for a in agents}
+        if len(widths) > 1:
+            raise SettingsError(f"{spec.name}: the {key} side's agents act with different widths "
+                                f"{sorted(widths)}; give one model per agent (--agent NAME=FILE.onnx)")
+        actor = read_actor(path, max(dims[a] for a in agents), widths.pop(), len(agents) if key in sides else None)
         if actor.layout == "agent" and len({dims[a] for a in agents}) > 1:
             raise OnnxModelError(f"{path}: one agent's model shared by the {key} side, whose agents have "
                                  f"observations of sizes {[dims[a] for a in agents]}; give one model per agent, "
@@ -123,7 +127,7 @@ def _probe(source: Source, spec: ScenarioSpec, generator: np.random.Generator) -
     width = max(spec.obs_dims[spec.agents.index(a)] for a in source.agents)
     shape = (batch, len(source.agents), width) if actor.layout == "side" else (batch, width)
     obs = generator.standard_normal(shape).astype(actor.dtype)
-    expected = (*shape[:-1], spec.act_dim)
+    expected = (*shape[:-1], spec.act_dims[spec.agents.index(source.agents[0])])
     try:
         session = onnxruntime.InferenceSession(actor.data, providers=["CPUExecutionProvider"])
         (outputs,) = session.run([actor.output], {actor.input: obs})
@@ -142,8 +146,8 @@ def _stacked_weights(spec: ScenarioSpec, layers: Mapping[str, list[tuple[np.ndar
     depth = len(next(iter(layers.values())))
     hidden = tuple(max(layers[agent][layer][0].shape[1] for agent in spec.agents) for layer in range(depth - 1))
     tensors = {}
-    for agent, obs_dim in zip(spec.agents, spec.obs_dims, strict=True):
-        for layer, (fan_in, fan_out) in enumerate(itertools.pairwise((obs_dim, *hidden, spec.act_dim))):
+    for agent, obs_dim, act_dim in zip(spec.agents, spec.obs_dims, spec.act_dims, strict=True):
+        for layer, (fan_in, fan_out) in enumerate(itertools.pairwise((obs_dim, *hidden, act_dim))):
             weight, bias = layers[agent][layer]
             padded = torch.zeros(fan_in, fan_out, dtype=torch.from_numpy(weight).dtype)
             padded[: weight.shape[0], : weight.shape[1]] = torch.from_numpy(weight)
@@ -163,7 +167,7 @@ def _check_conversion(spec: ScenarioSpec, hidden: tuple[int, ...], tensors: dict
         for agent in source.agents:
             given = {a: torch.from_numpy(obs).double() if a == agent else
                      torch.zeros(len(obs), team.obs_dims[a], dtype=torch.float64) for a in spec.agents}
-            ours = team.logits(given)[team.agents.index(agent)].numpy()
+            ours = team.logits(given)[team.agents.index(agent)].numpy()[:, : expected.shape[-1]]  # its own width
             if not np.allclose(ours, expected, rtol=CONVERSION_TOLERANCE, atol=CONVERSION_TOLERANCE):
                 raise OnnxModelError(f"{source.actor.source}: its weights, read as a plain MLP, do not reproduce "
                                      "onnxruntime's outputs; import it with --onnxruntime")

@@ -9,6 +9,7 @@ many threads as torch has, so parallel jobs keep their share of the cores.
 
 from __future__ import annotations
 
+import math
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -46,6 +47,9 @@ class OnnxTeam:
         self.outputs_actions = checkpoint.outputs_actions(self.agents)
         self.discrete_agents = [agent for agent in self.agents if checkpoint.discrete(agent)]
         self.obs_dims = {a.name: a.obs_dim for a in checkpoint.agents}
+        widths = torch.tensor([spec.act_dims[spec.agents.index(agent)] for agent in self.agents], device=self.device)
+        self.padding = ((torch.arange(spec.action_width, device=self.device) >= widths[:, None])[:, None]
+                        if spec.mixed_widths else None)  # (K, 1, A), where the agents' widths differ
         # models of one IR and opset version merge into one graph: one onnxruntime call per step for all of them
         merged: dict[tuple[object, ...], tuple[Any, list[Copy]]] = {}
         for entry in checkpoint.meta["onnx_models"]:
@@ -55,7 +59,8 @@ class OnnxTeam:
             if not groups:
                 continue
             dims = [self.obs_dims[agent] for agent in entry["agents"]]
-            actor = read_actor(checkpoint.path / entry["file"], max(dims), spec.act_dim,
+            actor = read_actor(checkpoint.path / entry["file"], max(dims),
+                               spec.act_dims[spec.agents.index(entry["agents"][0])],
                                len(dims) if side_model else None, data=checkpoint.models[entry["file"]])
             model = onnx.load_model_from_string(actor.data)
             version = (model.ir_version, *sorted((o.domain or "ai.onnx", o.version) for o in model.opset_import))
@@ -97,8 +102,15 @@ class OnnxTeam:
             for copy, result in zip(copies, results, strict=True):
                 for k, agent in enumerate(copy.agents):
                     by_agent[agent] = result[:, k] if copy.side_model else result
-        stacked = np.stack([by_agent[agent] for agent in self.agents])
-        return torch.from_numpy(stacked).to(dtype=self.dtype, device=self.device)
+        if self.padding is None:
+            stacked = np.stack([by_agent[agent] for agent in self.agents])
+            return torch.from_numpy(stacked).to(dtype=self.dtype, device=self.device)
+        # agents of different widths: each one's outputs in the first entries of the widest, padding at -inf
+        logits = torch.zeros(len(self.agents), len(obs[self.agents[0]]), self.padding.shape[-1], dtype=self.dtype,
+                             device=self.device)
+        for k, agent in enumerate(self.agents):
+            logits[k, :, : by_agent[agent].shape[-1]] = torch.from_numpy(by_agent[agent])
+        return logits.masked_fill(self.padding, -math.inf)
 
     @torch.no_grad()
     def act(self, obs: dict[str, Tensor], generator: torch.Generator | None = None,

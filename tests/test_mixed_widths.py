@@ -104,3 +104,31 @@ def test_a_world_communication_disruptor_learns_against_a_frozen_team(teams) -> 
     tensors = run.actor_tensors(0)
     assert tuple(tensors["actor.agent_0.2.weight"].shape) == (16, 5)
     assert tuple(tensors["actor.leadadversary_0.2.weight"].shape) == (16, 9)
+
+
+def test_a_world_communication_team_goes_through_onnx_and_back(teams, tmp_path) -> None:
+    """Exported per agent at its own width, imported as weights and as onnxruntime graphs: both teams give the
+    original's logits (the five-wide agents' padding at -inf) and play; a side model of mixed widths is refused."""
+    pytest.importorskip("onnxruntime")
+    from agents.onnx_export import export_onnx
+    from agents.onnx_import import ImportSettings, import_onnx
+    from agents.teams import team_policy
+
+    spec = get(SCENARIOS[1])
+    original = load_checkpoint(teams / SCENARIOS[1] / "m3ddpg")
+    export_onnx(original.path, tmp_path / "onnx")
+    files = {agent: tmp_path / "onnx" / f"{agent}.onnx" for agent in spec.agents}
+    converted = import_onnx(SCENARIOS[1], files, "outside", tmp_path / "weights")
+    kept = import_onnx(SCENARIOS[1], files, "outside", tmp_path / "graphs", ImportSettings(onnxruntime=True))
+    assert not converted.models and kept.models and [a.act_dim for a in kept.agents] == list(spec.act_dims)
+    obs = {a: torch.randn(7, d) for a, d in zip(spec.agents, spec.obs_dims, strict=True)}
+    expected = TeamPolicy(original, "all").logits(obs)
+    assert torch.isinf(expected[1:, :, 5:]).all() and torch.isfinite(expected[0]).all()
+    for checkpoint in (converted, kept):  # baddbmm and onnxruntime round float32 differently: a few ulps
+        torch.testing.assert_close(team_policy(checkpoint, "all").logits(obs), expected, rtol=1e-5, atol=1e-5)
+    returns = evaluate(SCENARIOS[1], team_policy(kept, "normal"), team_policy(converted, "adversary"),
+                       EvaluationSettings(count=2))
+    assert np.isfinite(returns.normal).all() and np.isfinite(returns.adversary).all()
+    with pytest.raises(ValueError, match="the normal side's agents act with different widths"):
+        import_onnx(SCENARIOS[1], {"normal": files["leadadversary_0"], "adversary": files["agent_0"]}, "x",
+                    tmp_path / "side")
