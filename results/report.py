@@ -300,6 +300,10 @@ def stress_section(report: Report, episodes: pd.DataFrame) -> None:
     """Robustness curves, areas and comparisons of `arena stress` runs (`results.stress`)."""
     report.sections.append("## Robustness beyond opponents (arena stress)\n")
     curves = robustness_curves(episodes)
+    if not len(curves):  # e.g. one team per scenario: a curve point needs a team and another run's opponent
+        report.sections.append("No robustness curve: each point is a mean over cross-run pairs (a team and a "
+                               "trained opponent, or partner, from another run), and these runs have none.\n")
+        return
     table, comparisons = areas(episodes)
     shown = tables.display(curves, {"mean": "Return [95% CI]"}, ["teams", "opponents", "configs"])
     shown.insert(1, "Threat", curves["threat"])

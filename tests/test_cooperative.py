@@ -174,6 +174,12 @@ def test_a_stress_cell_is_the_partner_cell_under_its_threat(teams, tmp_path) -> 
     np.testing.assert_array_equal(rows[rows.strength == 0].normal_reward, clean["normal_reward"])
     np.testing.assert_array_equal(rows[rows.strength == 0.3].normal_reward, perturbed)
     assert not np.array_equal(perturbed, clean["normal_reward"])
+    # one team alone (its cells from the cache): no cross-run pair, so no curve, and the report says so
+    done = in_process("stress", "--envs", SCENARIO, "--population", str(teams / "maddpg"), "--threat",
+                      "action-noise", "--strengths", "0.3", "--configs", "20", "--out", str(tmp_path / "alone"),
+                      "--cache", str(cache))
+    assert done.returncode == 0, done.stderr
+    assert "No robustness curve" in (tmp_path / "alone" / "report" / "REPORT.md").read_text()
 
     for flags, fragment in ((["--threat", "obs-noise", "--side", "adversary"], "cooperative, it has no adversary"),
                             (["--threat", "traitor"], "`arena disrupt`'s disruptor, one per seat")):
