@@ -187,6 +187,12 @@ def import_onnx(scenario: str, models: Mapping[str, str | Path], label: str, out
     check_directory(out)
     if (out / META).exists():
         raise CheckpointError(f"{out} already holds a checkpoint; choose another --out")
+    wider = [f"{agent} Discrete({count}), Box {width}" for agent, count, width in
+             zip(spec.agents, spec.action_counts, spec.act_dims, strict=True) if count != width]
+    if settings.actions == "discrete" and wider:  # the arena plays discrete logits at the agent's Box width
+        raise SettingsError(f"{spec.name}: discrete teams whose agents have more discrete actions than Box entries "
+                            f"({'; '.join(wider)}) cannot be imported yet; scenarios whose counts equal their "
+                            "widths can")
     sources = _sources(spec, models)
     generator = np.random.default_rng(0)
     probes = [_probe(source, spec, generator) for source in sources]

@@ -193,3 +193,16 @@ def test_bad_discrete_records_are_refused_in_one_line(imported, tmp_path) -> Non
     with pytest.raises(SettingsError, match="actions must be continuous or discrete") as refused:
         ImportSettings(actions="Discrete(5)")
     one_line(refused)
+
+
+@pytest.mark.parametrize("scenario", ["cooperative-reference", "world-communication"])
+def test_more_discrete_actions_than_box_entries_are_refused_before_reading(scenario, tmp_path) -> None:
+    """The arena plays a discrete agent's logits at its Box width: where mpe2's Discrete(n) is wider (the reference
+    agents' 50, the leader's 20), an import is refused in one line before any model is read."""
+    spec = get(scenario)
+    models = {agent: str(tmp_path / f"{agent}.onnx") for agent in spec.agents}  # never opened
+    with pytest.raises(SettingsError, match="cannot be imported yet") as refused:
+        import_onnx(scenario, models, "mappo", tmp_path / "team", DISCRETE)
+    wider = "Discrete(20), Box 9" if scenario == "world-communication" else "Discrete(50), Box 15"
+    assert wider in one_line(refused)
+    assert not (tmp_path / "team").exists()
