@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import shutil
 import warnings
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -22,6 +23,8 @@ from tournaments.disruption import Disruptors, DisruptSettings
 from tournaments.evaluation import EvaluationSettings, evaluate
 from tournaments.population import load_population
 from tournaments.reference import reference_evaluate
+from tournaments.scheduling import Execution
+from tournaments.traitors import Traitor
 
 SCENARIOS = ("cooperative-communication", "world-communication")
 # a few hundred environment steps and a dozen update rounds: enough to move every actor off its initialisation
@@ -132,3 +135,20 @@ def test_a_world_communication_team_goes_through_onnx_and_back(teams, tmp_path) 
     with pytest.raises(ValueError, match="the normal side's agents act with different widths"):
         import_onnx(SCENARIOS[1], {"normal": files["leadadversary_0"], "adversary": files["agent_0"]}, "x",
                     tmp_path / "side")
+
+
+def test_a_traitor_among_mixed_widths_plays_its_own_box(teams, tmp_path) -> None:
+    """A predator turned traitor in world communication, beside its 9-wide leader (the others 5): exact at
+    strength 0, and at strength 1 the team its learning curve measured, its 5-wide actions in the 9-wide layout."""
+    member = load_population([teams / "world-communication" / "maddpg"])[0]
+    settings = EvaluationSettings(count=16)
+    threat = Traitor(strength=1.0, agent="adversary_0", episodes=40, eval_every=40, configs=16)
+    bound = threat.prepare([member], settings, Execution(jobs=1, cache=tmp_path / "cache"))[member.sha256]
+    normal, adversary = member.team("normal"), member.team("adversary")
+    clean = evaluate("world-communication", normal, adversary, settings)
+    at_zero = evaluate("world-communication", normal, adversary, settings, threats=[replace(bound, strength=0.0)])
+    assert np.array_equal(at_zero.normal, clean.normal)
+    at_one = evaluate("world-communication", normal, adversary, settings, threats=[bound])
+    assert bound.curve is not None
+    assert at_one.normal.mean() == pytest.approx(bound.curve["normal_reward"][0], rel=1e-6)
+    assert not np.array_equal(at_one.normal, clean.normal)
