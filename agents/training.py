@@ -416,7 +416,9 @@ def train_seeds(config: TrainConfig, seeds: Sequence[int], out: str | Path, jobs
     import math
     import os
 
-    from joblib import Parallel, delayed
+    from joblib import delayed
+
+    from arena.processes import local_processes
 
     if jobs < 1 or batch < 0:
         raise SettingsError(f"jobs must be at least 1 and batch zero or positive, got {jobs} and {batch}")
@@ -430,5 +432,5 @@ def train_seeds(config: TrainConfig, seeds: Sequence[int], out: str | Path, jobs
         check_batch(group_configs, [str(o) for o in group_outs])
     threads = max(1, (os.cpu_count() or 1) // min(jobs, len(groups)))
     tasks = [delayed(_train_in_process)(c, o, resume, threads) for c, o in zip(configs, outs, strict=True)]
-    for paths in Parallel(n_jobs=jobs, return_as="generator_unordered")(tasks):
+    for paths in local_processes(jobs)(tasks):
         yield from paths

@@ -37,7 +37,7 @@ from tournaments import crossplay, disruption
 from tournaments.caching import canonical
 from tournaments.disruption import DisruptSettings
 from tournaments.evaluation import EvaluationSettings
-from tournaments.scheduling import Execution
+from tournaments.scheduling import Execution, run_calls
 
 # one thread per process: the numbers do not depend on it, and busy machines run far faster so
 ENV = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONDONTWRITEBYTECODE": "1"}
@@ -185,6 +185,15 @@ def test_crossplay_survives_ctrl_c_and_sigkill(teams, crossplay_reference, tmp_p
     assert (tmp_path / "remade" / "episodes.parquet").read_bytes() == (out / "episodes.parquet").read_bytes()
     assert {m["sha256"] for m in run["population"]} == set(remade.matrix.normal_checkpoint.map(
         lambda label: load_checkpoint(label).sha256))
+
+
+def test_local_workers_leave_ctrl_c_to_their_parent() -> None:
+    """A worker that took SIGINT between two jobs would print its own traceback under the one-line message (the
+    test above catches that only when the signal lands there); so every local worker ignores it from its start,
+    and the parent, which handles it, keeps its handler."""
+    calls = [(signal.getsignal, [signal.SIGINT])] * 4
+    assert [handler for _, handler in run_calls(calls, Execution(jobs=2))] == [signal.SIG_IGN] * 4
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
 
 
 def test_two_runs_on_one_output_folder_or_one_cache(teams, crossplay_reference, tmp_path) -> None:

@@ -25,6 +25,7 @@ from joblib import Parallel, delayed, parallel_config
 
 from arena.errors import SchedulerError, SettingsError
 from arena.files import atomic_write_bytes
+from arena.processes import local_processes
 from arena.settings import setting
 from tournaments.caching import DEFAULT_CACHE, CachedFunction, CacheError
 
@@ -168,7 +169,9 @@ def run_calls(calls: Sequence[tuple[Callable[..., Any], Sequence[Any]]], executi
             n_jobs = min(execution.n_jobs, len(calls))
             threads = max(1, (os.cpu_count() or 1) // n_jobs) if n_jobs > 1 else None
         tasks = (delayed(_execute)(i, function, args, threads) for i, (function, args) in enumerate(calls))
-        yield from Parallel(n_jobs=n_jobs, return_as="generator_unordered")(tasks)
+        parallel = (Parallel(n_jobs=n_jobs, return_as="generator_unordered") if execution.backend == "dask"
+                    else local_processes(n_jobs))
+        yield from parallel(tasks)
 
 
 class ProgressFile:
