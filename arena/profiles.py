@@ -20,10 +20,13 @@
 7. simple_world_comm: a prey's reward adds 0.05 times its distance to the nearest food in 2018 and subtracts it in
    mpe2.
 
-Everything else in simple, simple_speaker_listener, simple_reference and simple_world_comm is the same in both.
-Cooperative navigation (simple_spread) is marked collaborative in 2018 too, and there each agent's own reward also
-counts its contact with itself; the engine does not reproduce that reward yet, so its mpe-2018 profile differs from
-mpe2 in 1, 2 and 4 only.
+8. simple_spread: each agent's own reward in 2018 is the whole landmark term (minus the sum over landmarks of the
+   nearest agent's distance) minus one per agent it touches, itself included (its distance to itself, 0, is below
+   twice its size), and the world is collaborative, so 5. sums it; mpe2 mixes the landmark term with minus one per
+   *other* agent touched by ``local_ratio``.
+
+Everything else in simple, simple_speaker_listener, simple_reference, simple_spread and simple_world_comm is the
+same in both.
 """
 
 from __future__ import annotations
@@ -45,6 +48,7 @@ class Profile:
     shared_collaborative_reward: bool  # every agent of a collaborative world gets the sum of all rewards (2018)
     squared_reference_reward: bool  # simple_reference: own reward -d^2 and no local_ratio mix (2018) instead of -d
     food_distance_bonus: bool  # world communication: prey gain (2018) or lose 0.05 x the nearest food's distance
+    self_contact_navigation_reward: bool  # cooperative navigation: own reward landmark term - contacts, self included
 
     def __str__(self) -> str:
         return self.name
@@ -53,10 +57,10 @@ class Profile:
 PROFILES: dict[str, Profile] = {
     "mpe2": Profile("mpe2", position_first=True, action_sign=1.0, squared_deception_adversary=False,
                     clip_actions=True, shared_collaborative_reward=False, squared_reference_reward=False,
-                    food_distance_bonus=False),
+                    food_distance_bonus=False, self_contact_navigation_reward=False),
     "mpe-2018": Profile("mpe-2018", position_first=False, action_sign=-1.0, squared_deception_adversary=True,
                         clip_actions=False, shared_collaborative_reward=True, squared_reference_reward=True,
-                        food_distance_bonus=True),
+                        food_distance_bonus=True, self_contact_navigation_reward=True),
 }
 
 

@@ -3,8 +3,9 @@
 The patches below are the 2018 world as openai/multiagent-particle-envs has it: velocity updated before position, the
 movement sign flipped, the physical-deception adversary rewarded with minus the squared distance, actions passed
 through without mpe2's clipping wrapper, every agent of a collaborative world given the sum of all rewards, and the
-reference agents rewarded with minus the squared distance without mpe2's local_ratio, and the world-communication
-prey rewarded, not penalised, for their distance to the nearest food.
+reference agents rewarded with minus the squared distance without mpe2's local_ratio, the world-communication
+prey rewarded, not penalised, for their distance to the nearest food, and the cooperative-navigation agents given the
+landmark term and every contact, their own included, without the local_ratio mix.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ import torch
 from mpe2._mpe_utils import core, simple_env
 from mpe2.simple_adversary import simple_adversary
 from mpe2.simple_reference import simple_reference
+from mpe2.simple_spread import simple_spread
 from mpe2.simple_world_comm import simple_world_comm
 from pettingzoo.utils.wrappers import BaseWrapper, ClipOutOfBoundsWrapper
 
@@ -29,8 +31,9 @@ from arena.scenarios import NAMES, get
 from tests.mpe2_rollout import engine_rollout, make_actions, reference_count, rollout
 
 NUM_CONFIGS = 100
-# the paper's four and the cooperative scenarios whose 2018 world the profile reproduces
-PROFILED = [*NAMES, "simple", "cooperative-communication", "cooperative-reference", "world-communication"]
+# the paper's four and the others, whose 2018 world the profile reproduces
+PROFILED = [*NAMES, "simple", "cooperative-communication", "cooperative-reference", "cooperative-navigation",
+            "world-communication"]
 MOVING = [name for name in PROFILED if any(get(name).bodies.movable)]
 
 
@@ -69,6 +72,9 @@ def mpe_2018(monkeypatch: pytest.MonkeyPatch) -> None:
         nearest = min(np.sqrt(np.sum(np.square(food.state.p_pos - agent.state.p_pos))) for food in world.food)
         return prey_reward(self, agent, world) + 0.1 * nearest
 
+    def navigation_reward_2018(self, agent, world) -> float:  # the landmark term and every contact, its own too
+        return self.global_reward(world) - sum(self.is_collision(other, agent) for other in world.agents)
+
     execute = simple_env.SimpleEnv._execute_world_step
 
     def execute_2018(self) -> None:  # MultiAgentEnv.step: own rewards (no local_ratio), summed when collaborative
@@ -83,6 +89,7 @@ def mpe_2018(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(simple_reference.Scenario, "reward", squared_reference_reward)
     monkeypatch.setattr(simple_env.SimpleEnv, "_execute_world_step", execute_2018)
     monkeypatch.setattr(simple_world_comm.Scenario, "agent_reward", prey_reward_2018)
+    monkeypatch.setattr(simple_spread.Scenario, "reward", navigation_reward_2018)
     monkeypatch.setattr(ClipOutOfBoundsWrapper, "step", BaseWrapper.step)
 
 
@@ -120,9 +127,11 @@ def test_mpe_2018_profile_matches_the_2018_world(mpe_2018: None, name: str) -> N
     ("action_sign", MOVING),
     ("squared_deception_adversary", ["physical-deception"]),
     ("clip_actions", PROFILED),
-    ("shared_collaborative_reward", ["cooperative-communication", "cooperative-reference"]),
+    ("shared_collaborative_reward", ["cooperative-communication", "cooperative-reference",
+                                     "cooperative-navigation"]),
     ("squared_reference_reward", ["cooperative-reference"]),
     ("food_distance_bonus", ["world-communication"]),
+    ("self_contact_navigation_reward", ["cooperative-navigation"]),
 ])
 def test_each_2018_difference_matters(mpe_2018: None, field: str, names: list[str]) -> None:
     """Undo one difference and the 2018 world is no longer reproduced."""

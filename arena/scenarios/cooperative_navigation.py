@@ -4,7 +4,9 @@ Observation of every agent: [self_vel, self_pos, landmark_rel_pos x N, other_rel
 messages x (N - 1)]; everyone is silent, so the messages are zeros, as mpe2 observes them. Agents collide with
 each other, not with landmarks. Each agent's reward mixes the shared one, minus the sum over landmarks of the
 nearest agent's distance, with its own, minus one per other agent it touches, as mpe2's `local_ratio` says:
-shared * (1 - local_ratio) + own * local_ratio.
+shared * (1 - local_ratio) + own * local_ratio. The 2018 world (`mpe-2018`) has no local_ratio: an agent's own
+reward is the shared term minus one per agent it touches, itself included, and the world is collaborative, so each
+agent gets the sum over agents.
 """
 
 from __future__ import annotations
@@ -45,6 +47,7 @@ def make_spec(N: int, local_ratio: float = LOCAL_RATIO) -> ScenarioSpec:  # mpe2
         ),
         sizes=(("N", N),) if SIZES["N"] != N else (),
         local_ratio=local_ratio,
+        collaborative=True,
     )
 
 
@@ -70,6 +73,8 @@ class CooperativeNavigationRules(Rules):
         touching = off_diagonal(distance(pos[:, None], pos[None]) < sizes[0] + sizes[1])  # (N, N - 1, B)
         own = -touching.sum(1).to(pos.dtype)
         shared = -distance(pos[:, None], state.landmark_pos[None]).min(0).values.sum(0)  # nearest agent per landmark
+        if self.profile.self_contact_navigation_reward:  # the 2018 `is_collision(a, agent)` is true for a = agent
+            return shared + (own - 1)
         ratio = self.spec.local_ratio
         assert ratio is not None, "cooperative navigation always has mpe2's local_ratio"
         return shared * (1 - ratio) + own * ratio
