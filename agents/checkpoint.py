@@ -174,8 +174,17 @@ class Checkpoint:
         return hashlib.sha256(json.dumps([weights, acting], sort_keys=True).encode()).hexdigest()
 
     def discrete(self, agent: str) -> bool:
-        """Whether `agent` acts with discrete actions (mpe2's Discrete(act_dim) default) rather than Box ones."""
+        """Whether `agent` acts with discrete actions (mpe2's Discrete(n) default) rather than Box ones."""
         return bool(self.meta.get("imported", {}).get(agent, {}).get("actions") == "discrete")
+
+    @property
+    def discrete_agents(self) -> list[str]:
+        return [agent for agent in self.spec.agents if self.discrete(agent)]
+
+    def output_width(self, agent: str) -> int:
+        """How many outputs `agent`'s network gives: its Discrete(n)'s n logits if it acts discretely (more than
+        its Box's entries where it moves and speaks), else its Box width."""
+        return self.spec.output_widths(self.discrete_agents)[self.spec.agents.index(agent)]
 
     def outputs_actions(self, agents: Sequence[str]) -> bool:
         """Whether the networks of `agents` give actions (imported models that act directly) rather than logits;
@@ -348,11 +357,13 @@ def load_checkpoint(path: str | Path) -> Checkpoint:
         if (agent.obs_dim, agent.act_dim) != (obs_dim, act_dim):
             raise CheckpointError(f"{meta_path}: {agent.name} has observation/action sizes "
                                   f"{(agent.obs_dim, agent.act_dim)}, {scenario} has {(obs_dim, act_dim)}")
+    # a discrete agent's last layer gives the logits of its Discrete(n), a Box agent's its Box (meta's act_dim)
+    outputs = spec.output_widths([agent for agent, record in imported.items() if record.get("actions") == "discrete"])
     expected_hash = _require(meta, "weights_sha256", str, meta_path)
     if onnx_actors:
         if set(imported) != set(spec.agents):
             raise CheckpointError(f"{meta_path}: every agent of a checkpoint of ONNX models must be in 'imported'")
-        models = _onnx_actors(directory, meta, spec, expected_hash)
+        models = _onnx_actors(directory, meta, spec, expected_hash, outputs)
         return Checkpoint(directory, meta, spec, tuple(agents), (), {}, models)
     actual_hash = sha256_file(weights_path)
     if actual_hash != expected_hash:
@@ -364,8 +375,8 @@ def load_checkpoint(path: str | Path) -> Checkpoint:
     except (SafetensorError, OSError, ValueError) as error:
         raise CheckpointError(f"{weights_path}: not a readable safetensors file ({error})") from None
     expected: dict[str, tuple[int, ...]] = {}
-    for agent in agents:
-        sizes = (agent.obs_dim, *hidden, agent.act_dim)
+    for agent, width in zip(agents, outputs, strict=True):
+        sizes = (agent.obs_dim, *hidden, width)
         for layer, (fan_in, fan_out) in enumerate(itertools.pairwise(sizes)):
             expected[f"actor.{agent.name}.{layer}.weight"] = (fan_in, fan_out)
             expected[f"actor.{agent.name}.{layer}.bias"] = (fan_out,)
@@ -384,9 +395,11 @@ def load_checkpoint(path: str | Path) -> Checkpoint:
     return Checkpoint(directory, meta, spec, tuple(agents), tuple(hidden), tensors)
 
 
-def _onnx_actors(directory: Path, meta: dict[str, Any], spec: ScenarioSpec, expected_hash: str) -> dict[str, bytes]:
+def _onnx_actors(directory: Path, meta: dict[str, Any], spec: ScenarioSpec, expected_hash: str,
+                 outputs: Sequence[int]) -> dict[str, bytes]:
     """The ONNX models of an imported checkpoint, by file: every agent covered once, the files' hash that of
-    meta.json, and each model checked as the actor of its agents (`agents.onnx_models.read_actor`)."""
+    meta.json, and each model checked as the actor of its agents (`agents.onnx_models.read_actor`), giving its
+    `outputs` (per agent, in the scenario's order)."""
     from agents.onnx_models import LAYOUTS, MAX_BYTES, read_actor  # onnx loads only for such checkpoints
 
     meta_path = directory / META
@@ -421,7 +434,7 @@ def _onnx_actors(directory: Path, meta: dict[str, Any], spec: ScenarioSpec, expe
         dims = [spec.obs_dims[spec.agents.index(agent)] for agent in entry["agents"]]
         if entry["layout"] == "agent" and len(set(dims)) > 1:
             raise CheckpointError(f"{meta_path}: {entry['file']} is shared by agents of different observation sizes")
-        actor = read_actor(directory / entry["file"], max(dims), spec.act_dims[spec.agents.index(entry["agents"][0])],
+        actor = read_actor(directory / entry["file"], max(dims), outputs[spec.agents.index(entry["agents"][0])],
                            len(dims) if entry["layout"] == "side" else None, data=models[entry["file"]])
         if actor.layout != entry["layout"]:
             raise CheckpointError(f"{meta_path}: {entry['file']} has the {actor.layout} layout, meta.json says "

@@ -2,11 +2,11 @@
 library's training, say).
 
 Each agent's actor becomes `<agent>.onnx`, the same network as ours: input `obs` (batch, obs_dim), Gemm layers
-with ReLU between them, output `logits` (batch, act_dim) (`actions` for an imported team whose networks act
-directly), in the weights' float type. `layout.json` beside them says what goes in and what comes out: the
-scenario and its mpe2 environment, the world profile, and per agent its role, algorithm, file, observation and
-action sizes, its action space (mpe2's Box, or its Discrete default) and how the arena acts on the output. The
-graphs are standard ONNX of opset `OPSET`, which every onnxruntime since 1.12 runs.
+with ReLU between them, output `logits` (batch, act_dim; n for a discrete agent's Discrete(n)) (`actions` for an
+imported team whose networks act directly), in the weights' float type. `layout.json` beside them says what goes
+in and what comes out: the scenario and its mpe2 environment, the world profile, and per agent its role, algorithm,
+file, observation and action sizes, its action space (mpe2's Box, or its Discrete default) and how the arena acts
+on the output. The graphs are standard ONNX of opset `OPSET`, which every onnxruntime since 1.12 runs.
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ ACTING = {
     "logits": "softmax(logits + g), g = -log(-log(U)), U ~ Uniform(0, 1) per action component: the Gumbel-softmax "
               "sample the arena acts with (softmax(logits) when evaluating deterministically)",
     "actions": "the output is the action itself",
-    "discrete": "argmax(logits + g), g as above: a categorical sample of softmax(logits), the Discrete(act_dim) "
+    "discrete": "argmax(logits + g), g as above: a categorical sample of softmax(logits), the Discrete(n) "
                 "action of mpe2's continuous_actions=False (argmax(logits) when evaluating deterministically)",
 }
 
@@ -51,7 +51,7 @@ def actor_model(checkpoint: Checkpoint, agent: str) -> bytes:
             nodes.append(helper.make_node("Relu", [linear], [current]))
     graph = helper.make_graph(nodes, f"{checkpoint.spec.name}-{agent}", [
         helper.make_tensor_value_info("obs", element, ["batch", info.obs_dim])], [
-        helper.make_tensor_value_info(output, element, ["batch", info.act_dim])], initializers)
+        helper.make_tensor_value_info(output, element, ["batch", checkpoint.output_width(agent)])], initializers)
     model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", OPSET)], ir_version=IR_VERSION,
                               producer_name="arena")
     onnx.checker.check_model(model, full_check=True)
@@ -78,8 +78,8 @@ def export_onnx(path: str | Path, out: str | Path) -> list[Path]:
                         "file": f"{info.name}.onnx", "sha256": hashlib.sha256(data).hexdigest(),
                         "input": {"name": "obs", "shape": ["batch", info.obs_dim],
                                   "dtype": str(checkpoint.layers(info.name)[0][0].dtype).removeprefix("torch.")},
-                        "output": {"name": outputs, "shape": ["batch", info.act_dim]},
-                        "action": f"Discrete({info.act_dim})" if acting == "discrete" else
+                        "output": {"name": outputs, "shape": ["batch", checkpoint.output_width(info.name)]},
+                        "action": f"Discrete({checkpoint.output_width(info.name)})" if acting == "discrete" else
                                   f"Box(0, 1, ({info.act_dim},))", "acting": ACTING[acting]})
     layout: dict[str, Any] = {
         "format": "arena-onnx-export", "scenario": spec.name, "mpe2_env": spec.mpe2_module,
@@ -88,7 +88,8 @@ def export_onnx(path: str | Path, out: str | Path) -> list[Path]:
         "observation": f"each agent's observation exactly as {spec.mpe2_module}'s parallel_env returns it for that "
                        "agent (and as arena.envs.to_pettingzoo does), a float vector of obs_dim entries",
         "action": "each agent's action space (its 'action'): mpe2's continuous Box(0, 1, (act_dim,)), or its "
-                  "default Discrete(act_dim) for a team trained on that",
+                  "default Discrete(n) for a team trained on that (n = act_dim, or moves x messages for an agent "
+                  "that moves and speaks), whose n logits are its output",
         "agents": entries,
     }
     write_json(layout, out / LAYOUT)

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import itertools
 import time
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -88,7 +88,8 @@ class Source:
     actor: ActorModel
 
 
-def _sources(spec: ScenarioSpec, models: Mapping[str, str | Path]) -> list[Source]:
+def _sources(spec: ScenarioSpec, models: Mapping[str, str | Path], outputs: Sequence[int]) -> list[Source]:
+    """The checked model of every agent, each giving `outputs` (per agent: its Box width, or its Discrete(n))."""
     sides = {"normal": list(spec.normal_team), "adversary": list(spec.adversary_team)}
     dims = dict(zip(spec.agents, spec.obs_dims, strict=True))
     sources, covered = [], []
@@ -97,9 +98,9 @@ def _sources(spec: ScenarioSpec, models: Mapping[str, str | Path]) -> list[Sourc
             raise SettingsError(f"unknown agent or side {key!r} for {spec.name}: its agents are "
                              f"{', '.join(spec.agents)}, its sides normal and adversary")
         agents = [key] if key in spec.agents else sides[key]
-        widths = {spec.act_dims[spec.agents.index(a)] for a in agents}
+        widths = {outputs[spec.agents.index(a)] for a in agents}
         if len(widths) > 1:
-            raise SettingsError(f"{spec.name}: the {key} side's agents act with different widths "
+            raise SettingsError(f"{spec.name}: the {key} side's agents give outputs of different widths "
                                 f"{sorted(widths)}; give one model per agent (--agent NAME=FILE.onnx)")
         actor = read_actor(path, max(dims[a] for a in agents), widths.pop(), len(agents) if key in sides else None)
         if actor.layout == "agent" and len({dims[a] for a in agents}) > 1:
@@ -117,7 +118,8 @@ def _sources(spec: ScenarioSpec, models: Mapping[str, str | Path]) -> list[Sourc
     return sources
 
 
-def _probe(source: Source, spec: ScenarioSpec, generator: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+def _probe(source: Source, spec: ScenarioSpec, widths: Sequence[int], generator: np.random.Generator
+           ) -> tuple[np.ndarray, np.ndarray]:
     """(observations, outputs) of one onnxruntime run on random observations; OnnxModelError if it cannot run
     or gives outputs of another shape or non-finite ones."""
     import onnxruntime
@@ -127,7 +129,7 @@ def _probe(source: Source, spec: ScenarioSpec, generator: np.random.Generator) -
     width = max(spec.obs_dims[spec.agents.index(a)] for a in source.agents)
     shape = (batch, len(source.agents), width) if actor.layout == "side" else (batch, width)
     obs = generator.standard_normal(shape).astype(actor.dtype)
-    expected = (*shape[:-1], spec.act_dims[spec.agents.index(source.agents[0])])
+    expected = (*shape[:-1], widths[spec.agents.index(source.agents[0])])
     try:
         session = onnxruntime.InferenceSession(actor.data, providers=["CPUExecutionProvider"])
         (outputs,) = session.run([actor.output], {actor.input: obs})
@@ -140,14 +142,15 @@ def _probe(source: Source, spec: ScenarioSpec, generator: np.random.Generator) -
     return obs, outputs
 
 
-def _stacked_weights(spec: ScenarioSpec, layers: Mapping[str, list[tuple[np.ndarray, np.ndarray]]]
-                     ) -> tuple[tuple[int, ...], dict[str, torch.Tensor]]:
-    """Every agent's layers as checkpoint tensors, hidden widths zero-padded to the widest of each layer."""
+def _stacked_weights(spec: ScenarioSpec, layers: Mapping[str, list[tuple[np.ndarray, np.ndarray]]],
+                     outputs: Sequence[int]) -> tuple[tuple[int, ...], dict[str, torch.Tensor]]:
+    """Every agent's layers as checkpoint tensors, hidden widths zero-padded to the widest of each layer, the last
+    giving the agent's `outputs`."""
     depth = len(next(iter(layers.values())))
     hidden = tuple(max(layers[agent][layer][0].shape[1] for agent in spec.agents) for layer in range(depth - 1))
     tensors = {}
-    for agent, obs_dim, act_dim in zip(spec.agents, spec.obs_dims, spec.act_dims, strict=True):
-        for layer, (fan_in, fan_out) in enumerate(itertools.pairwise((obs_dim, *hidden, act_dim))):
+    for agent, obs_dim, width in zip(spec.agents, spec.obs_dims, outputs, strict=True):
+        for layer, (fan_in, fan_out) in enumerate(itertools.pairwise((obs_dim, *hidden, width))):
             weight, bias = layers[agent][layer]
             padded = torch.zeros(fan_in, fan_out, dtype=torch.from_numpy(weight).dtype)
             padded[: weight.shape[0], : weight.shape[1]] = torch.from_numpy(weight)
@@ -187,15 +190,10 @@ def import_onnx(scenario: str, models: Mapping[str, str | Path], label: str, out
     check_directory(out)
     if (out / META).exists():
         raise CheckpointError(f"{out} already holds a checkpoint; choose another --out")
-    wider = [f"{agent} Discrete({count}), Box {width}" for agent, count, width in
-             zip(spec.agents, spec.action_counts, spec.act_dims, strict=True) if count != width]
-    if settings.actions == "discrete" and wider:  # the arena plays discrete logits at the agent's Box width
-        raise SettingsError(f"{spec.name}: discrete teams whose agents have more discrete actions than Box entries "
-                            f"({'; '.join(wider)}) cannot be imported yet; scenarios whose counts equal their "
-                            "widths can")
-    sources = _sources(spec, models)
+    outputs = spec.output_widths(spec.agents if settings.actions == "discrete" else ())
+    sources = _sources(spec, models, outputs)
     generator = np.random.default_rng(0)
-    probes = [_probe(source, spec, generator) for source in sources]
+    probes = [_probe(source, spec, outputs, generator) for source in sources]
     layers = {source.key: None if settings.onnxruntime else plain_mlp(source.actor) for source in sources}
     per_agent = {agent: layers[source.key] for source in sources for agent in source.agents}
     converted = all(found is not None for found in per_agent.values()) and len(
@@ -208,10 +206,11 @@ def import_onnx(scenario: str, models: Mapping[str, str | Path], label: str, out
     algorithms = dict.fromkeys(spec.agents, label)
     files: dict[str, bytes] = {}
     if converted:
-        hidden, tensors = _stacked_weights(spec, {a: found for a, found in per_agent.items() if found is not None})
+        hidden, tensors = _stacked_weights(spec, {a: found for a, found in per_agent.items() if found is not None},
+                                          outputs)
         meta = checkpoint_meta(spec, settings.profile, algorithms, hidden, {}, {"import": record}, settings.episodes,
                                settings.seed, 0.0)
-        _check_conversion(spec, hidden, tensors, meta, sources, probes)
+        _check_conversion(spec, hidden, tensors, {**meta, "imported": imported}, sources, probes)
     else:
         fixed = next((s.actor for s in sources if s.actor.fixed_batch is not None), None)
         if fixed is not None:

@@ -19,6 +19,7 @@ from torch import Tensor
 from agents.checkpoint import Checkpoint
 from agents.onnx_models import read_actor
 from agents.sampling import actions_of
+from agents.teams import output_layout
 
 
 class Copy(NamedTuple):
@@ -32,7 +33,7 @@ class Copy(NamedTuple):
 
 
 class OnnxTeam:
-    """Like `agents.teams.TeamPolicy`: `agents`, `logits(obs)` (K, B, act_dim) in `agents` order (the actions
+    """Like `agents.teams.TeamPolicy`: `agents`, `logits(obs)` (K, B, width) in `agents` order (the actions
     where `outputs_actions`), `discrete_agents` and `act(obs)`."""
 
     def __init__(self, checkpoint: Checkpoint, side: str = "all", dtype: torch.dtype = torch.float32,
@@ -41,15 +42,13 @@ class OnnxTeam:
         import onnx.compose
         import onnxruntime
 
-        spec = checkpoint.spec
         self.checkpoint, self.side, self.dtype, self.device = checkpoint, side, dtype, torch.device(device)
         self.agents = checkpoint.side_agents(side)
         self.outputs_actions = checkpoint.outputs_actions(self.agents)
         self.discrete_agents = [agent for agent in self.agents if checkpoint.discrete(agent)]
         self.obs_dims = {a.name: a.obs_dim for a in checkpoint.agents}
-        widths = torch.tensor([spec.act_dims[spec.agents.index(agent)] for agent in self.agents], device=self.device)
-        self.padding = ((torch.arange(spec.action_width, device=self.device) >= widths[:, None])[:, None]
-                        if spec.mixed_widths else None)  # (K, 1, A), where the agents' widths differ
+        # (K, 1, width), where the agents' outputs differ in width
+        self.width, self.padding = output_layout(checkpoint, self.agents, self.device)
         # models of one IR and opset version merge into one graph: one onnxruntime call per step for all of them
         merged: dict[tuple[object, ...], tuple[Any, list[Copy]]] = {}
         for entry in checkpoint.meta["onnx_models"]:
@@ -59,8 +58,7 @@ class OnnxTeam:
             if not groups:
                 continue
             dims = [self.obs_dims[agent] for agent in entry["agents"]]
-            actor = read_actor(checkpoint.path / entry["file"], max(dims),
-                               spec.act_dims[spec.agents.index(entry["agents"][0])],
+            actor = read_actor(checkpoint.path / entry["file"], max(dims), checkpoint.output_width(entry["agents"][0]),
                                len(dims) if side_model else None, data=checkpoint.models[entry["file"]])
             model = onnx.load_model_from_string(actor.data)
             version = (model.ir_version, *sorted((o.domain or "ai.onnx", o.version) for o in model.opset_import))
@@ -94,7 +92,7 @@ class OnnxTeam:
         return batch.detach().cpu().numpy().astype(copy.dtype, copy=False)
 
     def logits(self, obs: dict[str, Tensor]) -> Tensor:
-        """(K, B, act_dim) for the team's K agents: one onnxruntime call for all of them."""
+        """(K, B, width) for the team's K agents (`agents.teams.output_layout`): one onnxruntime call for all."""
         by_agent: dict[str, np.ndarray[Any, Any]] = {}
         for session, copies in self.sessions:
             results = session.run([copy.output for copy in copies], {copy.input: self._input(obs, copy)
@@ -106,7 +104,7 @@ class OnnxTeam:
             stacked = np.stack([by_agent[agent] for agent in self.agents])
             return torch.from_numpy(stacked).to(dtype=self.dtype, device=self.device)
         # agents of different widths: each one's outputs in the first entries of the widest, padding at -inf
-        logits = torch.zeros(len(self.agents), len(obs[self.agents[0]]), self.padding.shape[-1], dtype=self.dtype,
+        logits = torch.zeros(len(self.agents), len(obs[self.agents[0]]), self.width, dtype=self.dtype,
                              device=self.device)
         for k, agent in enumerate(self.agents):
             logits[k, :, : by_agent[agent].shape[-1]] = torch.from_numpy(by_agent[agent])

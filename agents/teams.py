@@ -41,7 +41,8 @@ class Team(Protocol):
     discrete_agents: list[str]  # those of `agents` that act with discrete actions
 
     def logits(self, obs: dict[str, Tensor]) -> Tensor:
-        """(K, B, act_dim) for the team's K agents, in `agents` order."""
+        """(K, B, width) for the team's K agents, in `agents` order: the scenario's action width, or the widest
+        discrete agent's Discrete(n) where that is wider (`output_layout`)."""
         ...
 
 
@@ -51,6 +52,24 @@ class ActingTeam(Team, Protocol):
     def act(self, obs: dict[str, Tensor], generator: torch.Generator | None = None,
             deterministic: bool = False) -> dict[str, Tensor]:
         ...
+
+
+def output_layout(checkpoint: Checkpoint, agents: Sequence[str], device: str | torch.device
+                  ) -> tuple[int, Tensor | None]:
+    """The width a team of `agents` lays its outputs out at, the scenario's action width A, or its widest discrete
+    agent's Discrete(n) where that is wider, and the mask (K, 1, width) of the entries beyond each agent's own
+    output (None where there are none), which the team sets to -inf so that softmax and argmax never weigh them."""
+    width = checkpoint.spec.logit_width([agent for agent in agents if checkpoint.discrete(agent)])
+    own = torch.tensor([checkpoint.output_width(agent) for agent in agents], device=device)
+    padding = (torch.arange(width, device=device) >= own[:, None])[:, None]
+    return width, padding if bool(padding.any()) else None
+
+
+def widened(logits: Tensor, width: int) -> Tensor:
+    """Stacked outputs (K, B, A) laid out at `width` >= A, the entries added at -inf: teams of different widths
+    (a discrete agent with more actions than its Box has entries, beside Box agents) stacked as one."""
+    extra = width - logits.shape[-1]
+    return torch.nn.functional.pad(logits, (0, extra), value=-math.inf) if extra else logits
 
 
 class TeamPolicy:
@@ -77,18 +96,14 @@ class TeamPolicy:
         self.discrete_agents = [agent for agent in self.agents if checkpoint.discrete(agent)]
         self.obs_dims = {a.name: a.obs_dim for a in checkpoint.agents}
         self.max_obs = max(self.obs_dims[agent] for agent in self.agents)
-        # every agent's logits at the scenario's action width A, its own in the first act_dim entries; where the
-        # widths differ, padding logits are -inf, so softmax and argmax never give it weight
-        spec = checkpoint.spec
-        self.network = EnsembleMLP(len(self.agents), self.max_obs, checkpoint.hidden, spec.action_width,
+        # every agent's logits at the team's width (`output_layout`), its own in the first entries
+        self.width, self.padding = output_layout(checkpoint, self.agents, device)
+        self.network = EnsembleMLP(len(self.agents), self.max_obs, checkpoint.hidden, self.width,
                                    dtype=dtype, device=device).requires_grad_(False)
         for k, agent in enumerate(self.agents):
             for layer, (weight, bias) in enumerate(checkpoint.layers(agent)):
                 self.network.weights[layer][k].zero_()[: weight.shape[0], : weight.shape[1]] = weight.to(dtype)
                 self.network.biases[layer][k].zero_()[0, : bias.shape[0]] = bias.to(dtype)
-        widths = torch.tensor([spec.act_dims[spec.agents.index(agent)] for agent in self.agents], device=device)
-        self.padding = ((torch.arange(spec.action_width, device=device) >= widths[:, None])[:, None]
-                        if spec.mixed_widths else None)
 
     @property
     def algorithm(self) -> str:
@@ -124,7 +139,8 @@ class Lineup:
         self.outputs_actions = kinds.pop()
 
     def logits(self, obs: dict[str, Tensor]) -> Tensor:
-        return torch.cat([part.logits(obs) for part in self.parts])
+        parts = [part.logits(obs) for part in self.parts]
+        return torch.cat([widened(part, max(p.shape[-1] for p in parts)) for part in parts])
 
     @torch.no_grad()
     def act(self, obs: dict[str, Tensor], generator: torch.Generator | None = None,

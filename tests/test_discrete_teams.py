@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import replace
+from functools import lru_cache
 
 import numpy as np
 import pytest
@@ -16,7 +17,7 @@ from agents.checkpoint import CheckpointError, load_checkpoint
 from agents.model_zoo import ZOO_DIR
 from agents.onnx_import import ImportSettings, import_onnx
 from agents.sampling import softmax
-from agents.teams import Team, team_policy
+from agents.teams import NoTeam, Team, team_policy
 from arena.configs import SET_SIZE, load
 from arena.envs import MAX_CYCLES, make
 from arena.errors import SettingsError
@@ -195,14 +196,208 @@ def test_bad_discrete_records_are_refused_in_one_line(imported, tmp_path) -> Non
     one_line(refused)
 
 
-@pytest.mark.parametrize("scenario", ["cooperative-reference", "world-communication"])
-def test_more_discrete_actions_than_box_entries_are_refused_before_reading(scenario, tmp_path) -> None:
-    """The arena plays a discrete agent's logits at its Box width: where mpe2's Discrete(n) is wider (the reference
-    agents' 50, the leader's 20), an import is refused in one line before any model is read."""
+# ---- agents with more discrete actions than Box entries -------------------------------------------------------
+# simple_reference's agents move and speak: Discrete(50) = 5 moves x 10 messages, of a Box 15; world communication's
+# leader likewise, Discrete(20) of a Box 9. Their networks give n logits, laid out beside the others' at the widest.
+WIDE = ("cooperative-reference", "world-communication")
+# configurations rolled out one at a time on mpe2 (world communication steps about 20 times slower there); the
+# evaluator plays them as a set of their own, so that it steps that many worlds, not a block of the whole set
+MPE2_COUNT = {"cooperative-reference": 10, "world-communication": 4}
+WRITTEN_OUT = 16  # configurations of the written-out cells
+
+
+def onnx_team(scenario: str, root, widths, seed: int) -> dict[str, str]:
+    """One small MLP per agent, exported to ONNX, giving `widths` outputs (per agent)."""
+    spec, models = get(scenario), {}
+    for k, (agent, dim, width) in enumerate(zip(spec.agents, spec.obs_dims, widths, strict=True)):
+        models[agent] = str(root / f"{agent}.onnx")
+        torch.manual_seed(seed + k)
+        net = torch.nn.Sequential(torch.nn.Linear(dim, 16), torch.nn.ReLU(), torch.nn.Linear(16, width)).eval()
+        torch.onnx.export(net, (torch.zeros(4, dim),), models[agent], input_names=["obs"], output_names=["logits"],
+                          dynamic_axes={"obs": {0: "batch"}}, dynamo=False)
+    return models
+
+
+@pytest.fixture(scope="module")
+def wide(tmp_path_factory) -> dict[tuple[str, str], object]:
+    """Per wide scenario: a discrete team (its agents' Discrete(n) logits) as weights and as ONNX graphs, and a Box
+    team (logits of each agent's Box)."""
+    teams = {}
+    for scenario in WIDE:
+        spec, root = get(scenario), tmp_path_factory.mktemp(scenario)
+        discrete = onnx_team(scenario, root, spec.action_counts, 0)
+        teams[scenario, "weights"] = import_onnx(scenario, discrete, "mappo", root / "weights", DISCRETE)
+        teams[scenario, "graphs"] = import_onnx(scenario, discrete, "mappo", root / "graphs",
+                                                replace(DISCRETE, onnxruntime=True))
+        (root / "box").mkdir()
+        teams[scenario, "box"] = import_onnx(scenario, onnx_team(scenario, root / "box", spec.act_dims, 100),
+                                             "maddpg-like", root / "box-team")
+    return teams
+
+
+@lru_cache(maxsize=2)
+def documented_uniforms(scenario: str, width: int) -> torch.Tensor:
+    """The cross-play's uniforms as evaluation's docstring defines them, drawn here afresh: the first action_width
+    entries from torch.Generator(noise_seed), the entries beyond from torch.Generator(noise_seed + 2**40) at the
+    widest Discrete(n); noise_seed 0."""
     spec = get(scenario)
-    models = {agent: str(tmp_path / f"{agent}.onnx") for agent in spec.agents}  # never opened
-    with pytest.raises(SettingsError, match="cannot be imported yet") as refused:
-        import_onnx(scenario, models, "mappo", tmp_path / "team", DISCRETE)
-    wider = "Discrete(20), Box 9" if scenario == "world-communication" else "Discrete(50), Box 15"
-    assert wider in one_line(refused)
-    assert not (tmp_path / "team").exists()
+    shape = (SET_SIZE, MAX_CYCLES, spec.num_agents)
+    shared = torch.rand((*shape, spec.action_width), generator=torch.Generator().manual_seed(0), dtype=torch.float64)
+    extra = torch.rand((*shape, max(spec.action_counts) - spec.action_width),
+                       generator=torch.Generator().manual_seed(2**40), dtype=torch.float64)
+    return torch.cat((shared, extra[..., : width - spec.action_width]), -1)
+
+
+def sides(scenario: str, normal: Team, adversary: Team | None) -> tuple[Team, Team]:
+    """A cell's two teams; a cooperative scenario's adversary is no team."""
+    spec = get(scenario)
+    return (normal, adversary) if spec.adversary_team else (normal, NoTeam(spec.action_width))
+
+
+def mpe2_discrete_returns(scenario: str, teams: tuple[Team, Team], count: int) -> np.ndarray:
+    """The normal team's returns on mpe2's own env with continuous_actions=False (Discrete(n) actions), one
+    configuration at a time in float64, every agent stepped with its categorical sample argmax(logits + g) under
+    the documented noise."""
+    from arena.configs.reference import impose, mpe2_env
+
+    spec = get(scenario)
+    discrete = [agent for team in teams for agent in team.discrete_agents]
+    assert sorted(discrete) == sorted(spec.agents)
+    gumbel = -torch.log(-torch.log(documented_uniforms(scenario, spec.logit_width(discrete))))
+    env = mpe2_env(scenario, continuous_actions=False)
+    world, rules = env.unwrapped.world, env.unwrapped.scenario
+    returns = np.zeros(count)
+    for c in range(count):
+        impose(env, load(scenario), c)
+        for t in range(MAX_CYCLES):
+            obs = {agent: torch.as_tensor(rules.observation(world.agents[k], world))[None]
+                   for k, agent in enumerate(spec.agents)}
+            actions = {agent: int((logits + gumbel[c, t, spec.agents.index(agent), : len(logits)]).argmax())
+                       for team in teams for agent, logits in zip(team.agents, team.logits(obs)[:, 0], strict=True)}
+            _, rewards, *_ = env.step(actions)
+            returns[c] += np.mean([rewards[agent] for agent in spec.normal_team])
+    env.close()
+    return returns
+
+
+@pytest.mark.parametrize("scenario", WIDE)
+def test_a_wide_discrete_cell_is_mpe2s_own_discrete_rollout(wide, scenario) -> None:
+    """Every agent discrete, the reference agents' and the leader's n logits played whole: the cell's returns are
+    mpe2's own discrete env stepped with the same categorical samples, in float64 (1e-6 is far above the float64
+    gap of 25 steps)."""
+    checkpoint = wide[scenario, "weights"]
+    normal = team_policy(checkpoint, "normal", torch.float64)
+    adversary = team_policy(checkpoint, "adversary", torch.float64) if get(scenario).adversary_team else None
+    teams = sides(scenario, normal, adversary)
+    assert normal.logits({a: torch.zeros(1, d) .double() for a, d in normal.obs_dims.items()}).shape[-1] == max(
+        get(scenario).action_counts)
+    count = MPE2_COUNT[scenario]
+    ours = evaluate(scenario, *teams, EvaluationSettings(count=count, dtype="float64"), load(scenario)[:count])
+    np.testing.assert_allclose(ours.normal, mpe2_discrete_returns(scenario, teams, count), rtol=0, atol=1e-6)
+
+
+def written_out_cell(scenario: str, normal: Team, adversary: Team, count: int) -> np.ndarray:
+    """The normal team's float32 returns on the first `count` configurations (as a block of their own), computed
+    the obvious way in the evaluator's layout: stacked
+    logits at the widest output in play, -inf beyond each agent's own, plus the documented noise; Box agents play
+    the softmax of the first action_width entries, discrete agents the Box action of their noisy argmax."""
+    spec = get(scenario)
+    env = make(scenario, count)
+    obs = env.reset(load(scenario)[:count])
+    discrete = [agent for team in (normal, adversary) for agent in team.discrete_agents]
+    width = spec.logit_width(discrete)
+    gumbel = (-torch.log(-torch.log(documented_uniforms(scenario, width)[:count]))).float()
+    own = torch.tensor(spec.output_widths(discrete))
+    returns = torch.zeros(spec.num_agents, count)
+    for t in range(MAX_CYCLES):
+        logits = {agent: row for team in (normal, adversary)
+                  for agent, row in zip(team.agents, team.logits(obs), strict=True)}
+        stacked = torch.stack([torch.nn.functional.pad(logits[agent], (0, width - logits[agent].shape[-1]),
+                                                       value=-torch.inf) for agent in spec.agents])
+        if spec.mixed_widths or width > spec.action_width:
+            stacked = stacked.masked_fill(torch.arange(width) >= own[:, None, None], -torch.inf)
+        noisy = stacked + gumbel[:, t].transpose(0, 1)
+        boxes = softmax(noisy[..., : spec.action_width])
+        actions = {}
+        for i, agent in enumerate(spec.agents):
+            part = env.action_slices[i]
+            actions[agent] = (env.discrete_actions[i, noisy[i].argmax(-1)][:, part] if agent in discrete
+                              else boxes[i, :, : spec.act_dims[i]])
+        step = env.step(actions)
+        returns += torch.stack([step.rewards[agent] for agent in spec.agents])
+        obs = step.obs
+    return returns[[spec.agents.index(agent) for agent in spec.normal_team]].mean(0).double().numpy()
+
+
+@pytest.mark.parametrize("scenario", WIDE)
+@pytest.mark.parametrize("kind", ["box", "weights"])
+def test_wide_scenarios_cells_follow_the_documented_noise(wide, scenario, kind) -> None:
+    """A Box team's cell is what it always was, to the bit: softmax(logits + g) on the first stream alone (the
+    record's numbers). A discrete team's adds the second stream beyond the action width: equal to the written-out
+    cell to ATOL (as above)."""
+    spec = get(scenario)
+    checkpoint = wide[scenario, kind]
+    normal = team_policy(checkpoint, "normal")
+    adversary = team_policy(checkpoint, "adversary") if spec.adversary_team else None
+    teams = sides(scenario, normal, adversary)
+    got = evaluate(scenario, *teams, EvaluationSettings(count=WRITTEN_OUT), load(scenario)[:WRITTEN_OUT]).normal
+    expected = written_out_cell(scenario, *teams, WRITTEN_OUT)
+    if kind == "box":
+        np.testing.assert_array_equal(got, expected)
+    else:
+        np.testing.assert_allclose(got, expected, rtol=0, atol=ATOL)
+
+
+@pytest.mark.parametrize("scenario", WIDE)
+def test_a_wide_discrete_team_beside_a_box_team_is_the_naive_reference(wide, scenario) -> None:
+    """Mixed cells, the discrete team played through onnxruntime: in cooperative reference, its agent_0 (the
+    partner's seat, 50 logits) beside a Box team's agent_1; in world communication, its predators (the leader's
+    20 logits) against Box prey. The naive mpe2 reference (one configuration at a time, a discrete agent stepped
+    as the Box action mpe2 makes of its action) gives the same returns in float64."""
+    from tournaments.seating import partner_seating, seated_teams
+
+    spec = get(scenario)
+    box = wide[scenario, "box"]
+    if spec.adversary_team:
+        teams = (team_policy(wide[scenario, "graphs"], "normal", torch.float64),
+                 team_policy(box, "adversary", torch.float64))
+    else:
+        teams = seated_teams(spec, partner_seating(spec, "agent_0"), team_policy(box, "normal", torch.float64),
+                             team_policy(wide[scenario, "graphs"], "normal", torch.float64))
+    assert [agent for team in teams for agent in team.discrete_agents] == (
+        list(spec.normal_team) if spec.adversary_team else ["agent_0"])
+    count = MPE2_COUNT[scenario]
+    ours = evaluate(scenario, *teams, EvaluationSettings(count=count, dtype="float64"), load(scenario)[:count])
+    theirs = reference_evaluate(scenario, *teams, count)
+    np.testing.assert_allclose(ours.normal, theirs.normal, rtol=0, atol=1e-6)
+    np.testing.assert_allclose(ours.adversary, theirs.adversary, rtol=0, atol=1e-6)
+
+
+def test_a_wide_discrete_victim_is_disrupted_and_stays_discrete(wide, tmp_path) -> None:
+    """Cooperative reference: a disruptor in agent_0's seat beside the victim's discrete agent_1, whose sample
+    from its 50 logits is stepped as mpe2's move k % 5 and message k // 5; its checkpoint keeps agent_1's 50
+    outputs and discrete acting."""
+    from agents.checkpoint import write_checkpoint
+    from agents.learner import Hyperparameters
+    from tournaments import disruption
+
+    victim = wide["cooperative-reference", "weights"]
+    settings = disruption.DisruptSettings(episodes=1, num_envs=3, hp=replace(Hyperparameters(), buffer_size=64))
+    run = disruption.Disruptors([victim], [0], settings)
+    assert run.learned == ["agent_0"] and run.victims[0].discrete_agents == ["agent_1"]
+    obs = run.env(3).reset()
+    generator = torch.Generator().set_state(run.act_generators[0].get_state())
+    actions, _ = run.act(obs, run.learner.pad_observations(obs).unflatten(0, (1, 3)))
+    logits = run.victims[0].logits(obs)
+    assert logits.shape == (1, 3, 50)
+    index = (logits - torch.log(-torch.log(torch.rand(logits.shape, generator=generator))))[0].argmax(-1)
+    expected = torch.zeros(3, 15)
+    expected[torch.arange(3), index % 5] = 1.0
+    expected[torch.arange(3), 5 + index // 5] = 1.0
+    torch.testing.assert_close(actions["agent_1"], expected, rtol=0, atol=0)
+    assert run.run_batch(3).shape == (1, 3, 1)
+    write_checkpoint(tmp_path / "disruptor", run.actor_tensors(0), run.checkpoint_meta(0, 0.0))
+    written = load_checkpoint(tmp_path / "disruptor")
+    assert written.discrete("agent_1") and not written.discrete("agent_0")
+    assert (written.output_width("agent_1"), written.output_width("agent_0")) == (50, 15)
+    assert team_policy(written, "normal").discrete_agents == ["agent_1"]

@@ -6,6 +6,14 @@ Reproducibility is by construction, not by luck of floating point:
   their policies. A Box agent acts with softmax(logits + g), g = -log(-log U); an agent of a team that acts with
   discrete actions (mpe2's default) with argmax(logits + g), a categorical sample of softmax(logits) from the
   same noise (the Gumbel-max trick), stepped as the Box action mpe2 makes of that discrete action;
+- a discrete agent that moves and speaks has more discrete actions than Box entries (simple_reference's
+  Discrete(50) = 5 moves x 10 messages, of a Box 15; world communication's leader, Discrete(20) of a Box 9), so
+  its network gives n logits. Only where such an agent plays are the stacked logits laid out wider, at W = the
+  widest output in play (`ScenarioSpec.logit_width`), each agent's entries beyond its own output at -inf, and the
+  noise with them: entries 0 .. action_width - 1 are the uniforms above, the ones a Box agent in that seat sees,
+  and the entries beyond come from a second stream (`wide_uniforms`: a generator seeded with noise_seed +
+  `WIDE_NOISE_SEED_OFFSET`, drawn (SET_SIZE, 25, N, max n - action_width) in float64, only when such a team
+  plays). Every other cell, Box teams' above all, is computed as before, to the bit;
 - configurations are always evaluated in the same aligned blocks of `BLOCK` (block b holds configurations
   b*BLOCK .. (b+1)*BLOCK - 1 of the set, even when fewer are asked for), because SIMD tails and BLAS kernels
   make the last bits of a float depend on the batch shape (measured: a batch of 257 or 3 differs from one of
@@ -28,7 +36,7 @@ import torch
 from torch import Tensor
 
 from agents.sampling import softmax
-from agents.teams import Team
+from agents.teams import Team, widened
 from arena.configs import SET_SIZE, ConfigSet, load
 from arena.devices import check_device, device_setting
 from arena.envs import MAX_CYCLES, BatchedEnv, make
@@ -39,6 +47,8 @@ from arena.settings import setting
 from tournaments.threats import Episode, Threat
 
 BLOCK = SET_SIZE
+# the second noise stream's seed is noise_seed + this: no noise seed below 2**40 seeds another's first stream
+WIDE_NOISE_SEED_OFFSET = 2**40
 
 
 @dataclass(frozen=True)
@@ -75,10 +85,31 @@ def uniforms(scenario: str, noise_seed: int) -> Tensor:
                       dtype=torch.float64)
 
 
+@lru_cache(maxsize=2)
+def wide_uniforms(scenario: str, noise_seed: int) -> Tensor:
+    """The noise of stacked logits beyond the action width, for discrete agents with more actions than Box entries:
+    (SET_SIZE, 25, N, max(action_counts) - action_width) float64 from its own stream (the module docstring), so
+    that drawing it changes no draw of `uniforms`; the same whichever agents play discretely."""
+    spec = get(scenario)
+    generator = torch.Generator().manual_seed(noise_seed + WIDE_NOISE_SEED_OFFSET)
+    return torch.rand((SET_SIZE, MAX_CYCLES, spec.num_agents, max(spec.action_counts) - spec.action_width),
+                      generator=generator, dtype=torch.float64)
+
+
+def noise_uniforms(scenario: str, noise_seed: int, width: int | None = None) -> Tensor:
+    """The uniforms of stacked logits of `width` (the action width unless told): `uniforms`, extended past the
+    action width by `wide_uniforms`."""
+    spec = get(scenario)
+    shared = uniforms(spec.name, noise_seed)
+    if width is None or width == spec.action_width:
+        return shared
+    return torch.cat((shared, wide_uniforms(spec.name, noise_seed)[..., : width - spec.action_width]), -1)
+
+
 def gumbel_noise(scenario: str, noise_seed: int, lo: int, hi: int, dtype: torch.dtype,
-                 device: torch.device) -> Tensor:
-    """-log(-log U) for configurations lo..hi-1, laid out (steps, N, B, A) for the stacked logits."""
-    u = uniforms(get(scenario).name, noise_seed)[lo:hi].permute(1, 2, 0, 3)
+                 device: torch.device, width: int | None = None) -> Tensor:
+    """-log(-log U) for configurations lo..hi-1, laid out (steps, N, B, width) for the stacked logits."""
+    u = noise_uniforms(scenario, noise_seed, width)[lo:hi].permute(1, 2, 0, 3)
     return (-torch.log(-torch.log(u))).to(dtype=dtype, device=device).contiguous()
 
 
@@ -126,11 +157,15 @@ def evaluate(scenario: str, normal: Team, adversary: Team, settings: EvaluationS
     normal_rows = [spec.agents.index(agent) for agent in spec.normal_team]
     adversary_rows = [spec.agents.index(agent) for agent in spec.adversary_team]
     acting = [spec.agents.index(agent) for team in (normal, adversary) if team.outputs_actions for agent in team.agents]
-    discrete = [spec.agents.index(agent) for team in (normal, adversary) for agent in team.discrete_agents]
+    discrete_agents = [agent for team in (normal, adversary) for agent in team.discrete_agents]
+    discrete = [spec.agents.index(agent) for agent in discrete_agents]
     discrete_rows = torch.tensor(discrete, dtype=torch.long)[:, None]  # each agent indexes its own table
+    # W: the action width A, or wider where a discrete agent has more actions than Box entries (module docstring)
+    width = spec.logit_width(discrete_agents)
+    wide = width > spec.action_width
     # agents of different widths: padding logits at -inf, and each agent's own Box stepped as a dict
-    widths = torch.tensor(spec.act_dims, device=device)[:, None, None]
-    padding = torch.arange(spec.action_width, device=device) >= widths if spec.mixed_widths else None  # (N, 1, A)
+    widths = torch.tensor(spec.output_widths(discrete_agents), device=device)[:, None, None]
+    padding = torch.arange(width, device=device) >= widths if spec.mixed_widths or wide else None  # (N, 1, W)
     shifts = [shift for threat in threats if (shift := threat.dynamics(spec)) is not None]
     if len(shifts) > 1:
         raise SettingsError(f"{spec.name}: one threat at a time may shift the physics")
@@ -142,7 +177,7 @@ def evaluate(scenario: str, normal: Team, adversary: Team, settings: EvaluationS
             env = make(spec.name, hi - lo, profile=settings.profile, dtype=dtype, device=device,
                        dynamics=shifts[0] if shifts else None)
         noise = None if settings.deterministic else gumbel_noise(spec.name, settings.noise_seed, lo, hi, dtype,
-                                                                 device)
+                                                                 device, width)
         episode = Episode(spec, lo, hi, settings.noise_seed, dtype, device, {"normal": normal, "adversary": adversary})
         obs = env.reset(configs[lo:hi])
         if watch is not None:
@@ -154,15 +189,17 @@ def evaluate(scenario: str, normal: Team, adversary: Team, settings: EvaluationS
                 for threat in threats:
                     obs = threat.observe(obs, episode)
                 episode.obs = obs
-                logits = torch.cat((normal.logits(obs), adversary.logits(obs)))[order]  # (N, B, A)
+                stacked = (normal.logits(obs), adversary.logits(obs))
+                logits = torch.cat([widened(part, width) for part in stacked] if wide else stacked)[order]  # (N, B, W)
                 masked = logits if padding is None else logits.masked_fill(padding, -math.inf)
                 noisy = masked if noise is None else masked + noise[t]
-                actions = softmax(noisy)
+                # Box agents act on the first A entries, as in a cell without wide agents
+                actions = softmax(noisy[..., : spec.action_width] if wide else noisy)
                 if discrete:  # a categorical sample under the same noise (Gumbel-max), or the argmax: its Box action
                     boxes = env.discrete_actions[discrete_rows, noisy[discrete].argmax(-1)]
                     actions[discrete] = boxes if padding is None else own_boxes(env, discrete, boxes, spec.action_width)
                 if acting:  # the noise stays aligned with the agents whatever the teams output
-                    actions[acting] = logits[acting]
+                    actions[acting] = logits[acting, :, : spec.action_width]
                 for threat in threats:
                     actions = threat.act(actions, episode)
                 step = env.step(actions.transpose(0, 1) if padding is None else

@@ -3,10 +3,11 @@
 `reference_evaluate` computes what `tournaments.evaluation.evaluate` computes (same configurations, same
 per-configuration Gumbel noise, same returns) with none of its batching: it imposes configuration i on mpe2's
 ParallelEnv, asks each team for its logits on a batch of one, adds that configuration's noise row, steps with a
-dict of actions (a discrete agent's the one-hot of its noisy argmax, the Box action of mpe2's discrete action)
-and sums the rewards. It is the baseline of the differential test
-(tests/test_reference_evaluation.py) and of the speed benchmark (benchmarks/crossplay_speed.py), so it is kept
-simple rather than fast. Importing it does not load mpe2; calling it does.
+dict of actions (a discrete agent's noisy argmax k as the Box action of mpe2's discrete action k: the one-hot of
+move k % 5 and of message k // 5 for an agent that moves and speaks) and sums the rewards. It is the baseline of
+the differential test (tests/test_reference_evaluation.py) and of the speed benchmark
+(benchmarks/crossplay_speed.py), so it is kept simple rather than fast. Importing it does not load mpe2; calling
+it does.
 """
 
 from __future__ import annotations
@@ -23,8 +24,23 @@ from agents.teams import Team
 from arena.configs import SET_SIZE, load
 from arena.envs import MAX_CYCLES
 from arena.errors import SettingsError
-from arena.scenarios import get
-from tournaments.evaluation import EpisodeReturns, uniforms
+from arena.physics import MOVES
+from arena.scenarios import ScenarioSpec, get
+from tournaments.evaluation import EpisodeReturns, noise_uniforms
+
+
+def discrete_box(spec: ScenarioSpec, agent: str, action: int, dtype: type[np.floating]) -> np.ndarray:
+    """The Box action whose effect is that of mpe2's discrete `action` of `agent`, as its _set_action reads both:
+    a one-hot movement (action % 5, where the agent moves) followed by a one-hot message (what is left)."""
+    i = spec.agents.index(agent)
+    box = np.zeros(spec.act_dims[i], dtype=dtype)
+    moves = spec.bodies.movable[i]
+    if moves:
+        box[action % MOVES] = 1.0
+        action //= MOVES
+    if spec.speaks[i]:
+        box[MOVES * moves + action] = 1.0
+    return box
 
 
 @contextmanager
@@ -65,6 +81,7 @@ def reference_evaluate(scenario: str, normal_team: Team, adversary_team: Team, c
     env = mpe2_env(spec.name)
     world, rules = env.unwrapped.world, env.unwrapped.scenario
     agents = list(spec.agents)
+    width = spec.logit_width([agent for team in (normal_team, adversary_team) for agent in team.discrete_agents])
     normal_returns, adversary_returns = np.zeros(count), np.zeros(count)
 
     def observations(returned: dict[str, np.ndarray]) -> dict[str, torch.Tensor]:
@@ -75,7 +92,7 @@ def reference_evaluate(scenario: str, normal_team: Team, adversary_team: Team, c
     with _float64_actions_allowed(), torch.no_grad():
         for c in range(count):
             obs = observations(impose(env, configs, c))
-            gumbel = -torch.log(-torch.log(uniforms(spec.name, noise_seed)[c]))  # (steps, N, A)
+            gumbel = -torch.log(-torch.log(noise_uniforms(spec.name, noise_seed, width)[c]))  # (steps, N, W)
             returns = dict.fromkeys(agents, 0.0)
             for t in range(MAX_CYCLES):
                 actions = {}
@@ -85,12 +102,12 @@ def reference_evaluate(scenario: str, normal_team: Team, adversary_team: Team, c
                             actions[agent] = logits.numpy().astype(numpy_dtype)
                             continue
                         if not deterministic:
-                            logits = logits + gumbel[t, agents.index(agent)].to(torch_dtype)
-                        width = spec.act_dims[agents.index(agent)]  # its own Box: the padded layout's first entries
-                        if agent in team.discrete_agents:  # mpe2's discrete action k moves as its one-hot Box action
-                            actions[agent] = np.eye(width, dtype=numpy_dtype)[int(logits.argmax())]
+                            logits = logits + gumbel[t, agents.index(agent), : len(logits)].to(torch_dtype)
+                        if agent in team.discrete_agents:  # mpe2's discrete action k, as the Box action it makes
+                            actions[agent] = discrete_box(spec, agent, int(logits.argmax()), numpy_dtype)
                             continue
-                        actions[agent] = softmax(logits)[:width].numpy().astype(numpy_dtype)
+                        own = spec.act_dims[agents.index(agent)]  # its own Box: the padded layout's first entries
+                        actions[agent] = softmax(logits)[:own].numpy().astype(numpy_dtype)
                 returned, rewards, *_ = env.step(actions)
                 for agent in agents:
                     returns[agent] += float(rewards[agent])

@@ -76,7 +76,7 @@ class Episode:
     teams: dict[str, Team]
     step: int = 0
     obs: dict[str, Tensor] = field(default_factory=dict)
-    noise: Tensor | None = None  # (N, B, A) this step's Gumbel noise
+    noise: Tensor | None = None  # (N, B, W) this step's Gumbel noise, at the logits' width
     memory: dict[Any, Any] = field(default_factory=dict)  # keyed by what a threat remembers per block
 
     def rows(self, agents: Sequence[str]) -> list[int]:

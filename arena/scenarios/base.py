@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Collection, Mapping
 from dataclasses import dataclass
 from typing import ClassVar, NamedTuple
 
@@ -89,6 +89,17 @@ class ScenarioSpec:
         """The width the learners, teams and evaluator lay every agent's action out at: the widest agent's, each
         agent's own Box in its first act_dims[i] entries (= act_dim where the agents act alike)."""
         return max(self.act_dims)
+
+    def output_widths(self, discrete: Collection[str] = ()) -> tuple[int, ...]:
+        """Each agent's network output, in agent order: the logits of its Discrete(n) where it is among `discrete`
+        (it acts with discrete actions), else its Box width."""
+        return tuple(count if agent in discrete else width
+                     for agent, count, width in zip(self.agents, self.action_counts, self.act_dims, strict=True))
+
+    def logit_width(self, discrete: Collection[str] = ()) -> int:
+        """The width stacked outputs are laid out at: `action_width`, or more where one of the `discrete` agents
+        has more discrete actions than its Box has entries (simple_reference's Discrete(50) of a Box 15)."""
+        return max(self.action_width, *self.output_widths(discrete))
 
     @property
     def mixed_widths(self) -> bool:
