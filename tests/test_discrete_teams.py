@@ -238,13 +238,14 @@ def wide(tmp_path_factory) -> dict[tuple[str, str], object]:
 @lru_cache(maxsize=2)
 def documented_uniforms(scenario: str, width: int) -> torch.Tensor:
     """The cross-play's uniforms as evaluation's docstring defines them, drawn here afresh: the first action_width
-    entries from torch.Generator(noise_seed), the entries beyond from torch.Generator(noise_seed + 2**40) at the
-    widest Discrete(n); noise_seed 0."""
+    entries from torch.Generator(noise_seed), the entries beyond from torch.Generator(noise_seed + 2**31) at the
+    widest Discrete(n); noise_seed 0. (The generator keeps a seed's low 32 bits: the streams must differ.)"""
     spec = get(scenario)
     shape = (SET_SIZE, MAX_CYCLES, spec.num_agents)
     shared = torch.rand((*shape, spec.action_width), generator=torch.Generator().manual_seed(0), dtype=torch.float64)
     extra = torch.rand((*shape, max(spec.action_counts) - spec.action_width),
-                       generator=torch.Generator().manual_seed(2**40), dtype=torch.float64)
+                       generator=torch.Generator().manual_seed(2**31), dtype=torch.float64)
+    assert not torch.equal(shared.flatten()[:64], extra.flatten()[:64])
     return torch.cat((shared, extra[..., : width - spec.action_width]), -1)
 
 

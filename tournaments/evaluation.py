@@ -47,8 +47,9 @@ from arena.settings import setting
 from tournaments.threats import Episode, Threat
 
 BLOCK = SET_SIZE
-# the second noise stream's seed is noise_seed + this: no noise seed below 2**40 seeds another's first stream
-WIDE_NOISE_SEED_OFFSET = 2**40
+# the second noise stream's seed is noise_seed + this. torch's CPU generator keeps a seed's low 32 bits only (2**40
+# would seed the first stream again), so: no noise seed below 2**31 seeds another's first stream
+WIDE_NOISE_SEED_OFFSET = 2**31
 
 
 @dataclass(frozen=True)
