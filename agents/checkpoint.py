@@ -186,6 +186,16 @@ class Checkpoint:
         its Box's entries where it moves and speaks), else its Box width."""
         return self.spec.output_widths(self.discrete_agents)[self.spec.agents.index(agent)]
 
+    def output_layout(self, agents: Sequence[str], device: str | torch.device) -> tuple[int, Tensor | None]:
+        """The width a team of `agents` lays its outputs out at, the scenario's action width A, or its widest
+        discrete agent's Discrete(n) where that is wider, and the mask (K, 1, width) of the entries beyond each
+        agent's own output (None where there are none), which the team sets to -inf so that softmax and argmax
+        never weigh them."""
+        width = self.spec.logit_width([agent for agent in agents if self.discrete(agent)])
+        own = torch.tensor([self.output_width(agent) for agent in agents], device=device)
+        padding = (torch.arange(width, device=device) >= own[:, None])[:, None]
+        return width, padding if bool(padding.any()) else None
+
     def outputs_actions(self, agents: Sequence[str]) -> bool:
         """Whether the networks of `agents` give actions (imported models that act directly) rather than logits;
         CheckpointError for a set of agents that mixes the two."""

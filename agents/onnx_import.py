@@ -100,7 +100,7 @@ def _sources(spec: ScenarioSpec, models: Mapping[str, str | Path], outputs: Sequ
         agents = [key] if key in spec.agents else sides[key]
         widths = {outputs[spec.agents.index(a)] for a in agents}
         if len(widths) > 1:
-            raise SettingsError(f"{spec.name}: the {key} side's agents give outputs of different widths "
+            raise SettingsError(f"{spec.name}: the {key} side's agents act with different widths "
                                 f"{sorted(widths)}; give one model per agent (--agent NAME=FILE.onnx)")
         actor = read_actor(path, max(dims[a] for a in agents), widths.pop(), len(agents) if key in sides else None)
         if actor.layout == "agent" and len({dims[a] for a in agents}) > 1:

@@ -19,7 +19,6 @@ from torch import Tensor
 from agents.checkpoint import Checkpoint
 from agents.onnx_models import read_actor
 from agents.sampling import actions_of
-from agents.teams import output_layout
 
 
 class Copy(NamedTuple):
@@ -48,7 +47,7 @@ class OnnxTeam:
         self.discrete_agents = [agent for agent in self.agents if checkpoint.discrete(agent)]
         self.obs_dims = {a.name: a.obs_dim for a in checkpoint.agents}
         # (K, 1, width), where the agents' outputs differ in width
-        self.width, self.padding = output_layout(checkpoint, self.agents, self.device)
+        self.width, self.padding = checkpoint.output_layout(self.agents, self.device)
         # models of one IR and opset version merge into one graph: one onnxruntime call per step for all of them
         merged: dict[tuple[object, ...], tuple[Any, list[Copy]]] = {}
         for entry in checkpoint.meta["onnx_models"]:
@@ -92,7 +91,7 @@ class OnnxTeam:
         return batch.detach().cpu().numpy().astype(copy.dtype, copy=False)
 
     def logits(self, obs: dict[str, Tensor]) -> Tensor:
-        """(K, B, width) for the team's K agents (`agents.teams.output_layout`): one onnxruntime call for all."""
+        """(K, B, width) for the team's K agents (`Checkpoint.output_layout`): one onnxruntime call for all."""
         by_agent: dict[str, np.ndarray[Any, Any]] = {}
         for session, copies in self.sessions:
             results = session.run([copy.output for copy in copies], {copy.input: self._input(obs, copy)

@@ -42,7 +42,7 @@ class Team(Protocol):
 
     def logits(self, obs: dict[str, Tensor]) -> Tensor:
         """(K, B, width) for the team's K agents, in `agents` order: the scenario's action width, or the widest
-        discrete agent's Discrete(n) where that is wider (`output_layout`)."""
+        discrete agent's Discrete(n) where that is wider (`Checkpoint.output_layout`)."""
         ...
 
 
@@ -52,17 +52,6 @@ class ActingTeam(Team, Protocol):
     def act(self, obs: dict[str, Tensor], generator: torch.Generator | None = None,
             deterministic: bool = False) -> dict[str, Tensor]:
         ...
-
-
-def output_layout(checkpoint: Checkpoint, agents: Sequence[str], device: str | torch.device
-                  ) -> tuple[int, Tensor | None]:
-    """The width a team of `agents` lays its outputs out at, the scenario's action width A, or its widest discrete
-    agent's Discrete(n) where that is wider, and the mask (K, 1, width) of the entries beyond each agent's own
-    output (None where there are none), which the team sets to -inf so that softmax and argmax never weigh them."""
-    width = checkpoint.spec.logit_width([agent for agent in agents if checkpoint.discrete(agent)])
-    own = torch.tensor([checkpoint.output_width(agent) for agent in agents], device=device)
-    padding = (torch.arange(width, device=device) >= own[:, None])[:, None]
-    return width, padding if bool(padding.any()) else None
 
 
 def widened(logits: Tensor, width: int) -> Tensor:
@@ -96,8 +85,8 @@ class TeamPolicy:
         self.discrete_agents = [agent for agent in self.agents if checkpoint.discrete(agent)]
         self.obs_dims = {a.name: a.obs_dim for a in checkpoint.agents}
         self.max_obs = max(self.obs_dims[agent] for agent in self.agents)
-        # every agent's logits at the team's width (`output_layout`), its own in the first entries
-        self.width, self.padding = output_layout(checkpoint, self.agents, device)
+        # every agent's logits at the team's width (`Checkpoint.output_layout`), its own in the first entries
+        self.width, self.padding = checkpoint.output_layout(self.agents, device)
         self.network = EnsembleMLP(len(self.agents), self.max_obs, checkpoint.hidden, self.width,
                                    dtype=dtype, device=device).requires_grad_(False)
         for k, agent in enumerate(self.agents):

@@ -402,3 +402,20 @@ def test_a_wide_discrete_victim_is_disrupted_and_stays_discrete(wide, tmp_path) 
     assert written.discrete("agent_1") and not written.discrete("agent_0")
     assert (written.output_width("agent_1"), written.output_width("agent_0")) == (50, 15)
     assert team_policy(written, "normal").discrete_agents == ["agent_1"]
+
+
+def test_threats_perturb_a_wide_discrete_team_and_are_exact_at_zero(wide) -> None:
+    """A threat of each kind on the discrete team of cooperative reference (observations: the attack, whose
+    gradients go through the 50 logits; actions; physics): strength 0 is its clean cell to the bit, its suite's
+    third strength moves it."""
+    from tournaments.threats import THREATS, make_threat
+
+    scenario, spec = "cooperative-reference", get("cooperative-reference")
+    teams = sides(scenario, team_policy(wide[scenario, "weights"], "normal"), None)
+    configs, settings = load(scenario)[:WRITTEN_OUT], EvaluationSettings(count=WRITTEN_OUT)
+    clean = evaluate(scenario, *teams, settings, configs).normal
+    for name in ("obs-attack", "action-tremble", "mass-shift"):
+        make_threat(name, 0.0).check(spec)
+        for strength, same in ((0.0, True), (THREATS[name].suite[2], False)):
+            got = evaluate(scenario, *teams, settings, configs, threats=[make_threat(name, strength)]).normal
+            assert np.array_equal(got, clean) == same, (name, strength)
