@@ -18,7 +18,9 @@ from arena.envs import make, to_pettingzoo
 from arena.scenarios import ENGINE_NAMES, get, spec_with
 from tests.mpe2_rollout import engine_rollout, make_actions, reference_count, rollout
 
-NUM_CONFIGS = 100
+# discrete actions uniform over each agent's Discrete(n): 50 configurations x 25 steps draw each action of the
+# widest space (cooperative reference's 50) about 25 times
+NUM_CONFIGS = 50
 # a size parameter changes every configuration's entities, so half as many still fail a planted size bug
 SIZED_CONFIGS = 50
 STEPS = 25
