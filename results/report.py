@@ -30,7 +30,7 @@ from results.ratings.population import Ratings, RatingSettings, rate
 from results.replays import best_and_worst
 from results.runs import PAIRS, ScenarioRuns, by_scenario
 from results.statistics import CONFIDENCE, CONFIG_BLOCKS, EQUIVALENCE_CONFIDENCE
-from results.stress import areas, robustness_curves
+from results.stress import FAMILY_ERROR, areas, robustness_curves
 from tournaments.evaluation import EvaluationSettings
 from tournaments.population import label_path
 from tournaments.provenance import provenance
@@ -323,9 +323,13 @@ def stress_section(report: Report, episodes: pd.DataFrame) -> None:
                                              "drop_difference": "Drop difference [95% CI]"}, [])
         shown.insert(1, "Threat", comparisons["threat"])
         shown.insert(2, "Side", comparisons["side"])
+        shown["Holm p"] = comparisons["drop_holm_p"].map(lambda p: f"{p:.3g}")
+        shown["First algorithm"] = comparisons["drop_verdict"]
         report.table("robustness_comparisons", "Comparisons: first algorithm minus second", shown, comparisons,
                      "A negative drop difference: the first algorithm degrades more slowly. Runs and "
-                     "configurations both sides share are deleted once for both.")
+                     "configurations both sides share are deleted once for both. Verdicts on the drops: "
+                     "Holm's procedure over every scenario and threat of the same two algorithms and side, "
+                     f"two-sided, {FAMILY_ERROR:.0%} family-wise; the others are undecided at this sample size.")
     for env in scenario_order(curves["env"].unique()):
         report.figure(figures.robustness(curves, env, report.out / f"robustness_{env}"),
                       f"Robustness: {scenario_label(env)}",

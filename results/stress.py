@@ -15,6 +15,10 @@ the perturbed one and plays the "normal" role here.
 - Drop: the return at strength 0 minus the area; the degradation an algorithm suffers over the range.
 - Comparisons: for each pair of algorithms, the difference of areas and of drops (a negative drop difference
   means the first algorithm degrades more slowly).
+- Verdicts on the drops: over every (scenario, threat) comparison of the same pair of algorithms and side (a
+  family), Holm's procedure on the drop differences' two-sided p-values at 5% family-wise; a rejected comparison
+  says the first algorithm degrades more slowly (a negative difference) or more quickly (positive), the others
+  are undecided at the sample size. `tests/test_calibration.py` shows the intervals and the family's error rate.
 """
 
 from __future__ import annotations
@@ -24,6 +28,7 @@ from collections.abc import Iterator
 
 import numpy as np
 import pandas as pd
+from statsmodels.stats.multitest import multipletests
 
 from results.labels import BASELINES, algorithm_order
 from results.loading import ReportError
@@ -32,6 +37,10 @@ from results.statistics import Cell, Estimate, RunDesign
 
 KEYS = ["env", "threat", "side"]
 SIDES = ("normal", "adversary")
+FAMILY_ERROR = 0.05  # Holm's family-wise level over a family of drop comparisons
+FAMILY = ["first_algo", "second_algo", "side"]
+SLOWER, QUICKER, UNDECIDED, NO_INTERVAL = ("degrades more slowly", "degrades more quickly", "undecided",
+                                           "no interval")
 
 
 def perturbed_view(frame: pd.DataFrame, side: str) -> pd.DataFrame:
@@ -74,19 +83,45 @@ def area_weights(strengths: list[float]) -> np.ndarray:
     return weights / (x[-1] - x[0])
 
 
+def drop_weights(strengths: list[float]) -> np.ndarray:
+    """Weights whose sum over a curve is its strength-0 point minus its area."""
+    weights = -area_weights(strengths)
+    weights[0] += 1.0
+    return weights
+
+
 def curve_cells(runs: list[ScenarioRuns], algorithm: str) -> list[Cell]:
     """The algorithm's perturbed teams against every trained team of the other side, at each strength."""
     return [r.cell(normal=algorithm, adversary=None) for r in runs]
 
 
-def combined(design: RunDesign, cells: list[Cell], weights: np.ndarray) -> Estimate:
-    """sum_k weights_k * mean(cells_k), with its jackknife interval (every run deleted at every strength)."""
+def combined(design: RunDesign, cells: list[Cell], weights: np.ndarray) -> list[Estimate]:
+    """sum_k weights_k * mean(cells_k), one per replicate of the cells (one for a report's data), with its
+    jackknife interval (every run deleted at every strength)."""
     return design.estimate(lambda r, b: sum(w * design.cell_mean(c, r, b) for w, c in
-                                            zip(weights, cells, strict=True)))[0]
+                                            zip(weights, cells, strict=True)))
+
+
+def two_sided_p(estimate: Estimate) -> float:
+    return min(1.0, 2 * min(estimate.p_above(), estimate.p_below()))
 
 
 def row(estimate: Estimate, name: str) -> dict[str, float]:
     return {name: estimate.value, f"{name}_low": estimate.low, f"{name}_high": estimate.high}
+
+
+def holm_verdicts(differences: np.ndarray, p_values: np.ndarray,
+                  level: float = FAMILY_ERROR) -> tuple[np.ndarray, np.ndarray]:
+    """(Holm-adjusted p-values, verdicts) of one family of drop differences; a comparison without an interval
+    (NaN p) is left out of the family and says so."""
+    differences, p_values = np.asarray(differences, float), np.asarray(p_values, float)
+    adjusted = np.full(len(p_values), np.nan)
+    verdict = np.full(len(p_values), NO_INTERVAL, dtype=object)
+    valid = np.isfinite(p_values)
+    if valid.any():
+        rejected, adjusted[valid], _, _ = multipletests(p_values[valid], alpha=level, method="holm")
+        verdict[valid] = np.where(rejected, np.where(differences[valid] < 0, SLOWER, QUICKER), UNDECIDED)
+    return adjusted, verdict
 
 
 def robustness_curves(episodes: pd.DataFrame) -> pd.DataFrame:
@@ -109,20 +144,33 @@ def areas(episodes: pd.DataFrame) -> tuple[pd.DataFrame, pd.DataFrame]:
     the differences of their areas and of their drops, with intervals)."""
     table, comparisons = [], []
     for (env, threat, side), strengths, runs in by_strength(episodes):
-        design, weights = runs[0].design, area_weights(strengths)
-        drop_weights = -weights
-        drop_weights[0] += 1.0  # the strength-0 point minus the area
+        design, weights, drops = runs[0].design, area_weights(strengths), drop_weights(strengths)
         cells = {a: curve_cells(runs, a) for a in algorithms(runs[0])
                  if all(r.has_pairs(c) for r, c in zip(runs, curve_cells(runs, a), strict=True))}
         ids = {"env": env, "threat": threat, "side": side}
         for algorithm, own in cells.items():
             table.append({**ids, "algo": algorithm, "strengths": len(strengths),
-                          **row(combined(design, own, weights), "area"),
-                          **row(combined(design, own, drop_weights), "drop")})
+                          **row(combined(design, own, weights)[0], "area"),
+                          **row(combined(design, own, drops)[0], "drop")})
         for first, second in itertools.combinations(cells, 2):
             both = cells[first] + cells[second]
+            drop = combined(design, both, np.concatenate([drops, -drops]))[0]
             comparisons.append({**ids, "first_algo": first, "second_algo": second,
-                                **row(combined(design, both, np.concatenate([weights, -weights])), "area_difference"),
-                                **row(combined(design, both, np.concatenate([drop_weights, -drop_weights])),
-                                      "drop_difference")})
-    return pd.DataFrame(table), pd.DataFrame(comparisons)
+                                **row(combined(design, both, np.concatenate([weights, -weights]))[0],
+                                      "area_difference"),
+                                **row(drop, "drop_difference"), "drop_difference_p": two_sided_p(drop)})
+    return pd.DataFrame(table), with_verdicts(pd.DataFrame(comparisons))
+
+
+def with_verdicts(comparisons: pd.DataFrame) -> pd.DataFrame:
+    """The comparisons with their drops' Holm-adjusted p-values and verdicts, family by family."""
+    if comparisons.empty:
+        return comparisons
+    comparisons = comparisons.copy()
+    comparisons["drop_holm_p"], comparisons["drop_verdict"] = np.nan, UNDECIDED
+    for _, family in comparisons.groupby(FAMILY, sort=False):
+        adjusted, verdict = holm_verdicts(family["drop_difference"].to_numpy(),
+                                          family["drop_difference_p"].to_numpy())
+        comparisons.loc[family.index, "drop_holm_p"] = adjusted
+        comparisons.loc[family.index, "drop_verdict"] = verdict
+    return comparisons

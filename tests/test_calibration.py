@@ -23,6 +23,7 @@ also checked on the coverage pooled over the five Figure-2 differences, 1.7 poin
 
 from __future__ import annotations
 
+import gc
 from pathlib import Path
 
 import numpy as np
@@ -39,6 +40,7 @@ from results.statistics import (
     run_differences,
     run_means,
 )
+from results.stress import NO_INTERVAL, UNDECIDED, area_weights, combined, drop_weights, holm_verdicts, two_sided_p
 
 SIMULATIONS = 300
 BLOCKS = 50
@@ -76,7 +78,8 @@ def settings() -> dict[str, dict[str, float]]:
 
 
 def simulate(rng: np.random.Generator, n: int, sa: float, sb: float, sab: float, rho: float,
-             heavy: bool = False, spread: float = 1.0, effect: np.ndarray | None = None) -> np.ndarray:
+             heavy: bool = False, spread: float = 1.0, effect: np.ndarray | None = None,
+             simulations: int = SIMULATIONS) -> np.ndarray:
     """(simulations, 2n, 2n, BLOCKS) block means; runs 0..n-1 are algorithm A, n..2n-1 algorithm B.
     `effect` (2, 2) adds a fixed mean per (normal algorithm, adversary algorithm)."""
     runs = 2 * n
@@ -87,14 +90,14 @@ def simulate(rng: np.random.Generator, n: int, sa: float, sb: float, sab: float,
         return rng.normal(size=size)
 
     scale = np.where(np.arange(runs) < n, 1.0, spread)
-    z1, z2 = draw((SIMULATIONS, runs)), draw((SIMULATIONS, runs))
+    z1, z2 = draw((simulations, runs)), draw((simulations, runs))
     a = sa * scale * z1
     b = sb * scale * (rho * z1 + np.sqrt(1 - rho**2) * z2)
-    config = sab * rng.normal(size=(SIMULATIONS, 1, 1, BLOCKS))
-    normal_block = 0.5 * sab * rng.normal(size=(SIMULATIONS, runs, 1, BLOCKS))
-    adversary_block = 0.5 * sab * rng.normal(size=(SIMULATIONS, 1, runs, BLOCKS))
-    y = (a[:, :, None, None] + b[:, None, :, None] + sab * draw((SIMULATIONS, runs, runs))[..., None]
-         + config + normal_block + adversary_block + sab * rng.normal(size=(SIMULATIONS, runs, runs, BLOCKS)))
+    config = sab * rng.normal(size=(simulations, 1, 1, BLOCKS))
+    normal_block = 0.5 * sab * rng.normal(size=(simulations, runs, 1, BLOCKS))
+    adversary_block = 0.5 * sab * rng.normal(size=(simulations, 1, runs, BLOCKS))
+    y = (a[:, :, None, None] + b[:, None, :, None] + sab * draw((simulations, runs, runs))[..., None]
+         + config + normal_block + adversary_block + sab * rng.normal(size=(simulations, runs, runs, BLOCKS)))
     if effect is not None:
         algo = (np.arange(runs) >= n).astype(int)
         y += effect[algo][:, algo][None, :, :, None]
@@ -209,3 +212,80 @@ def test_normalised_scores_cover_the_true_scores(n: int) -> None:
         _, low, high = normalised_scores(Cell(y[s], (np.arange(2 * n), np.arange(2 * n))), groups, groups, design)
         hits.append([low[i, j] <= truth[i, j] <= high[i, j] for i, j in ((0, 0), (1, 1))])
     assert np.mean(hits) >= 0.93 - 3 * np.sqrt(0.05 * 0.95 / len(hits))
+
+
+STRENGTHS = [0.0, 0.05, 0.1, 0.2, 0.4]  # a suite's strengths (the observation noises'), unevenly spaced
+
+
+def simulate_curves(rng: np.random.Generator, n: int, sa: float, sb: float, sab: float, rho: float,
+                    heavy: bool = False, spread: float = 1.0, simulations: int = SIMULATIONS) -> np.ndarray:
+    """(simulations, 2n, 2n, BLOCKS, strengths): a stress run's block means under the drop's null. Strength 0 is
+    the cross-play of `simulate`, M3DDPG's normal teams (runs n..2n-1) better by sa at every strength; above it a
+    team degrades along its strength (a common slope of -2 sa, a run's own slope of spread sa and, in the harsh
+    setting, its algorithm's spread, and a slope per pair of runs of spread sab), plus noise per pair, block and
+    strength (half sab, common random numbers keep it small). Both algorithms' drops are the same in truth."""
+    effect = np.array([[0.0, 0.0], [sa, sa]])
+    y = simulate(rng, n, sa, sb, sab, rho, heavy, spread, effect, simulations)
+    runs = 2 * n
+    scale = np.where(np.arange(runs) < n, 1.0, spread)
+    x = np.asarray(STRENGTHS) / STRENGTHS[-1]
+    slope = (-2 * sa + sa * scale * rng.normal(size=(simulations, runs)))[:, :, None]
+    slope = slope + sab * rng.normal(size=(simulations, runs, runs))
+    noise = 0.5 * sab * rng.normal(size=(simulations, runs, runs, BLOCKS, len(x)))
+    noise[..., 0] = 0.0
+    return y[..., None] + slope[:, :, :, None, None] * x + noise
+
+
+def stress_differences(y: np.ndarray, n: int, weights: np.ndarray) -> list:
+    """M3DDPG's weighted curve minus MADDPG's (`results.stress.drop_weights` or `area_weights`), one estimate per
+    simulation, as the report computes it: each algorithm's normal teams against every adversary."""
+    design = RunDesign(np.repeat([0, 1], n), BLOCKS)
+    everyone = np.arange(2 * n)
+    curves = [cell(y[..., k], runs, everyone) for runs in (np.arange(n, 2 * n), np.arange(n))
+              for k in range(len(STRENGTHS))]
+    return combined(design, curves, np.concatenate([weights, -weights]))
+
+
+def collapsed_differences(y: np.ndarray, n: int, weights: np.ndarray) -> list:
+    """The same statistic with each curve collapsed to one cell first (every strength observes the same pairs,
+    so the weighted sum of cell means is the mean of the weighted cell): five times cheaper."""
+    design = RunDesign(np.repeat([0, 1], n), BLOCKS)
+    curve, everyone = np.tensordot(y, weights, axes=([-1], [0])), np.arange(2 * n)
+    return run_differences(cell(curve, np.arange(n, 2 * n), everyone), cell(curve, np.arange(n), everyone), design)
+
+
+@pytest.mark.parametrize(("name", "n"), [("record-predator-prey", 3), ("record-predator-prey", 5), ("harsh", 3),
+                                       ("harsh", 10)])
+def test_stress_drop_and_area_differences_hold_their_level(name: str, n: int) -> None:
+    """The drop difference of two algorithms that degrade alike decides at most 5% of the time and its interval
+    covers zero; the area difference covers the true strength-0 gap (sa), which it carries at every strength."""
+    components = settings()[name]
+    rng = np.random.default_rng([n, 19, len(name)])
+    y = simulate_curves(rng, n, **components)
+    drops, areas = (stress_differences(y, n, w(STRENGTHS)) for w in (drop_weights, area_weights))
+    decided, coverage = rates(drops, 0.0)
+    assert decided <= 0.05 + MC, f"{name}, {n} runs: drop difference decided {decided}"
+    check_coverage(coverage, n, f"{name}, {n} runs, drop difference")
+    check_coverage(rates(areas, components["sa"])[1], n, f"{name}, {n} runs, area difference")
+    if n == 3:  # the family test below computes the drops the cheap way: the same numbers
+        cheap = collapsed_differences(y, n, drop_weights(STRENGTHS))
+        np.testing.assert_allclose([(e.value, e.se, e.df) for e in cheap], [(e.value, e.se, e.df) for e in drops],
+                                   rtol=1e-9)
+
+
+def test_holm_over_a_family_of_stress_comparisons_holds_its_level(monkeypatch) -> None:
+    """A family as large as the record's (42 scenario-threat comparisons of two algorithms), every one null, at
+    3 runs (the fewest degrees of freedom): Holm's procedure rejects any at most 5% of the time. Its smallest
+    threshold is 0.05 / 42, so this checks the p-values' far tail, which a 5% coverage check does not reach."""
+    # statsmodels' Holm runs a full garbage collection per call, half a second in a test process: not needed here
+    monkeypatch.setattr(gc, "collect", lambda *args: 0)
+    family, families, n = 42, 200, 3
+    rng = np.random.default_rng(23)
+    components = settings()["record-predator-prey"]
+    drops = drop_weights(STRENGTHS)
+    p = np.array([[two_sided_p(e) for e in collapsed_differences(simulate_curves(rng, n, **components,
+                                                                                 simulations=families), n, drops)]
+                  for _ in range(family)]).T  # (families, family)
+    rejected = [np.isin(holm_verdicts(np.zeros(family), row)[1], [UNDECIDED, NO_INTERVAL], invert=True).any()
+                for row in p]
+    assert np.mean(rejected) <= 0.05 + 3 * np.sqrt(0.05 * 0.95 / families), np.mean(rejected)

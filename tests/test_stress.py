@@ -16,6 +16,7 @@ import torch
 from arena.envs import MAX_CYCLES, make
 from arena.physics import Dynamics
 from results.report import write_report
+from results.stress import NO_INTERVAL, QUICKER, SLOWER, UNDECIDED, with_verdicts
 from tests.command_line import in_process
 from tournaments import crossplay, stress
 from tournaments.evaluation import EvaluationSettings, evaluate
@@ -193,6 +194,22 @@ def test_a_custom_threat_plugs_in_and_strength_zero_is_the_crossplay(blindfold, 
                                      rel=1e-12)
     assert (tmp_path / "report" / "robustness_keep-away.png").is_file()
     assert "Robustness beyond opponents" in (tmp_path / "report" / "REPORT.md").read_text()
+    compared = pd.read_csv(tmp_path / "report" / "robustness_comparisons.csv")
+    assert len(compared) == 3 and set(compared["drop_verdict"]) <= {SLOWER, QUICKER, UNDECIDED, NO_INTERVAL}
+    assert (compared["drop_holm_p"].dropna() >= compared["drop_difference_p"].dropna()).all()
+
+
+def test_drop_verdicts_apply_holm_within_each_family_of_two_algorithms() -> None:
+    """Holm's steps run over one pair of algorithms and side at a time: pooled into one family of four, the
+    second comparison (p = 0.02) would not be rejected (0.02 > 0.05 / 3)."""
+    rows = [("a", "m3ddpg", "maddpg", -1.0, 0.001), ("b", "m3ddpg", "maddpg", 2.0, 0.02),
+            ("c", "m3ddpg", "maddpg", 1.0, 0.5), ("d", "m3ddpg", "maddpg", 1.0, float("nan")),
+            ("a", "m3ddpg", "ddpg", -1.0, 0.03)]
+    frame = pd.DataFrame(rows, columns=["threat", "first_algo", "second_algo", "drop_difference",
+                                        "drop_difference_p"]).assign(env="keep-away", side="normal")
+    judged = with_verdicts(frame)
+    assert list(judged["drop_verdict"]) == [SLOWER, QUICKER, UNDECIDED, NO_INTERVAL, SLOWER]
+    np.testing.assert_allclose(judged["drop_holm_p"], [0.003, 0.04, 0.5, np.nan, 0.03])
 
 
 @pytest.mark.parametrize(("envs", "flags", "fragments"), [
