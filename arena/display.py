@@ -27,7 +27,7 @@ if TYPE_CHECKING:
     from arena.configs.reference import Verification
     from tournaments.crossplay import CellsDone
     from tournaments.disruption import RunsDone, RunUpdate
-    from tournaments.stress import StressDone
+    from tournaments.stress import StressDone, ThreatPrepared
     from tournaments.zoo_training import BuildEvent
 
 
@@ -147,6 +147,11 @@ class StressBars(Bars):
         self.finished, self.total = progress.finished, progress.total
         note = f"{progress.scenario} ({progress.cached} from cache)" if progress.scenario else ""
         self.bars.update(self.task, total=progress.total, completed=progress.finished, note=note)
+
+    def prepared(self, event: ThreatPrepared) -> None:
+        """A threat made ready before the cells (traitors trained): a line of its own."""
+        self.bars.console.print(f"prepared: {event.label} on {event.scenario}, {event.teams} teams "
+                                f"({event.seconds:.0f} s)")
 
 
 class DisruptionBars(Bars):

@@ -212,6 +212,35 @@ def test_drop_verdicts_apply_holm_within_each_family_of_two_algorithms() -> None
     np.testing.assert_allclose(judged["drop_holm_p"], [0.003, 0.04, 0.5, np.nan, 0.03])
 
 
+@dataclass(frozen=True)
+class Marked(Blindfold):
+    """A custom threat that makes something per team before the cells, as a traitor does (here only a tag)."""
+
+    name = "marked"
+    team: str | None = None
+
+    def prepare(self, members, settings, execution):
+        return {member.sha256: replace(self, team=member.sha256) for member in members}
+
+
+def test_a_threat_made_per_team_is_announced_before_its_cells(zoo, tmp_path) -> None:
+    """A run whose traitors train for hours says so as each variant is ready; a threat with nothing to make
+    says nothing."""
+    register(Marked)
+    try:
+        paths = [str(m.checkpoint.path) for m in zoo["keep-away"]]
+        population = [flag for path in paths for flag in ("--population", path)]
+        common = ["--envs", "keep-away", *population, "--strengths", "1", "--configs", str(CONFIGS), "--no-report",
+                  "--cache", str(tmp_path / "cache")]
+        done = in_process("stress", *common, "--threat", "marked", "--out", str(tmp_path / "marked"))
+        assert done.returncode == 0, done.stderr
+        assert "prepared: marked on keep-away, 3 teams" in done.stdout, done.stdout
+        plain = in_process("stress", *common, "--threat", "action-tremble", "--out", str(tmp_path / "tremble"))
+        assert plain.returncode == 0 and "prepared:" not in plain.stdout, plain.stdout
+    finally:
+        del THREATS["marked"]
+
+
 @pytest.mark.parametrize(("envs", "flags", "fragments"), [
     ("keep-away", ["--threat", "gust"], ["unknown threat 'gust'", "obs-attack"]),
     ("keep-away", ["--threat", "action-tremble", "--strengths", "0.5,1.5"], ["action-tremble", "1.5", "[0, 1]"]),

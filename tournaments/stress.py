@@ -217,6 +217,17 @@ class StressDone:
 
 
 @dataclass(frozen=True)
+class ThreatPrepared:
+    """A threat variant made ready before the cells (its traitors trained, or loaded from the cache), so that a
+    run whose first phase takes hours says what it has done."""
+
+    scenario: str
+    label: str
+    teams: int
+    seconds: float
+
+
+@dataclass(frozen=True)
 class Outcome:
     out: Path
     means: pd.DataFrame  # stress_means.csv
@@ -227,7 +238,8 @@ class Outcome:
 
 def run(scenarios: Sequence[str], paths: Sequence[str | Path], stress: StressSettings, settings: EvaluationSettings,
         out: str | Path, execution: Execution | None = None,
-        progress: Callable[[StressDone], None] | None = None) -> Outcome:
+        progress: Callable[[StressDone], None] | None = None,
+        prepared_progress: Callable[[ThreatPrepared], None] | None = None) -> Outcome:
     """`arena stress` (module docstring). Bad input (an unknown threat, a strength out of range, a threat that
     does not apply to a scenario or a team, an `out` that is a file, a bad population) raises before any work;
     an interrupted run keeps its finished cells in the cache, and the same call continues from them."""
@@ -254,8 +266,12 @@ def run(scenarios: Sequence[str], paths: Sequence[str | Path], stress: StressSet
         cells = []
         for scenario, planned in plans.items():
             for variants in planned:
+                began = time.perf_counter()
                 bound = variants[-1].prepare(teams[scenario], settings, execution)
                 prepared[(scenario, variants[-1].label)] = bound
+                if prepared_progress is not None and any(t is not variants[-1] for t in bound.values()):
+                    prepared_progress(ThreatPrepared(scenario, variants[-1].label, len(bound),
+                                                     time.perf_counter() - began))
                 for threat in variants:
                     for normal in teams[scenario]:
                         for adversary in teams[scenario]:

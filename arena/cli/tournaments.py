@@ -125,7 +125,7 @@ def stress(
         try:
             outcome = stress_run.run(scenario_names(envs), population or [], stress_run.StressSettings(**stress),
                                      EvaluationSettings(**settings), stamped(out, "stress"), Execution(**execution),
-                                     bars)
+                                     bars, bars.prepared)
         except KeyboardInterrupt:
             interrupted(bars, "cells", execution["cache"])
     for line in outcome.skipped:
