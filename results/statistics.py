@@ -97,6 +97,12 @@ class Estimate:
             return 0.0 if self.value < reference else 1.0
         return float(stats.t.cdf((self.value - reference) / self.se, self.df))
 
+    def p_two_sided(self, reference: float = 0.0) -> float:
+        """Two-sided p-value of H0: true value == reference (NaN without an interval)."""
+        if not self.has_interval:
+            return float("nan")
+        return min(1.0, 2 * min(self.p_above(reference), self.p_below(reference)))
+
     @property
     def var_configs(self) -> float:
         return self.configs[1]

@@ -102,10 +102,6 @@ def combined(design: RunDesign, cells: list[Cell], weights: np.ndarray) -> list[
                                             zip(weights, cells, strict=True)))
 
 
-def two_sided_p(estimate: Estimate) -> float:
-    return min(1.0, 2 * min(estimate.p_above(), estimate.p_below()))
-
-
 def row(estimate: Estimate, name: str) -> dict[str, float]:
     return {name: estimate.value, f"{name}_low": estimate.low, f"{name}_high": estimate.high}
 
@@ -158,7 +154,7 @@ def areas(episodes: pd.DataFrame) -> tuple[pd.DataFrame, pd.DataFrame]:
             comparisons.append({**ids, "first_algo": first, "second_algo": second,
                                 **row(combined(design, both, np.concatenate([weights, -weights]))[0],
                                       "area_difference"),
-                                **row(drop, "drop_difference"), "drop_difference_p": two_sided_p(drop)})
+                                **row(drop, "drop_difference"), "drop_difference_p": drop.p_two_sided()})
     return pd.DataFrame(table), with_verdicts(pd.DataFrame(comparisons))
 
 

@@ -40,7 +40,7 @@ from results.statistics import (
     run_differences,
     run_means,
 )
-from results.stress import NO_INTERVAL, UNDECIDED, area_weights, combined, drop_weights, holm_verdicts, two_sided_p
+from results.stress import NO_INTERVAL, UNDECIDED, area_weights, combined, drop_weights, holm_verdicts
 
 SIMULATIONS = 300
 BLOCKS = 50
@@ -283,7 +283,7 @@ def test_holm_over_a_family_of_stress_comparisons_holds_its_level(monkeypatch) -
     rng = np.random.default_rng(23)
     components = settings()["record-predator-prey"]
     drops = drop_weights(STRENGTHS)
-    p = np.array([[two_sided_p(e) for e in collapsed_differences(simulate_curves(rng, n, **components,
+    p = np.array([[e.p_two_sided() for e in collapsed_differences(simulate_curves(rng, n, **components,
                                                                                  simulations=families), n, drops)]
                   for _ in range(family)]).T  # (families, family)
     rejected = [np.isin(holm_verdicts(np.zeros(family), row)[1], [UNDECIDED, NO_INTERVAL], invert=True).any()

@@ -34,6 +34,7 @@ def test_a_difference_of_per_run_means_is_welchs_t_test() -> None:
     assert ours.df == pytest.approx(welch.df, rel=1e-9)
     assert ours.p_below() + ours.p_above() == pytest.approx(1.0)
     assert 2 * min(ours.p_below(), ours.p_above()) == pytest.approx(welch.pvalue, rel=1e-9)
+    assert ours.p_two_sided() == pytest.approx(welch.pvalue, rel=1e-9)
 
 
 def test_configurations_alone_give_the_one_sample_t_interval() -> None:
@@ -101,6 +102,7 @@ def test_an_algorithm_seen_through_one_run_gives_no_interval() -> None:
     x, y = Cell(rng.normal(size=(1, 3, 10)), (b, a)), Cell(rng.normal(size=(3, 3, 10)), (a, a))
     lone = run_difference(x, y, design)
     assert np.isfinite(lone.value) and not lone.has_interval and np.isnan(lone.low) and np.isnan(lone.p_above())
+    assert np.isnan(lone.p_two_sided())  # no interval: left out of a Holm family, not counted as p = 1
     named = run_difference(x, y, design.fixing([3]))
     assert named.has_interval and named.low < named.value < named.high
 

@@ -242,7 +242,8 @@ def run(scenarios: Sequence[str], paths: Sequence[str | Path], stress: StressSet
         prepared_progress: Callable[[ThreatPrepared], None] | None = None) -> Outcome:
     """`arena stress` (module docstring). Bad input (an unknown threat, a strength out of range, a threat that
     does not apply to a scenario or a team, an `out` that is a file, a bad population) raises before any work;
-    an interrupted run keeps its finished cells in the cache, and the same call continues from them."""
+    an interrupted run keeps its finished cells in the cache, and the same call continues from them. `progress`
+    hears of every finished cell, `prepared_progress` of every threat variant made per team before the cells."""
     out, execution = Path(out), execution or Execution()
     check_directory(out)
     teams = population.teams(paths, scenarios)
