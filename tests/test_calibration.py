@@ -248,7 +248,7 @@ def stress_differences(y: np.ndarray, n: int, weights: np.ndarray) -> list:
 
 def collapsed_differences(y: np.ndarray, n: int, weights: np.ndarray) -> list:
     """The same statistic with each curve collapsed to one cell first (every strength observes the same pairs,
-    so the weighted sum of cell means is the mean of the weighted cell): five times cheaper."""
+    so the weighted sum of cell means is the mean of the weighted cell): two cells to contract, not ten."""
     design = RunDesign(np.repeat([0, 1], n), BLOCKS)
     curve, everyone = np.tensordot(y, weights, axes=([-1], [0])), np.arange(2 * n)
     return run_differences(cell(curve, np.arange(n, 2 * n), everyone), cell(curve, np.arange(n), everyone), design)
