@@ -13,6 +13,7 @@ from typing import Any
 
 import pandas as pd
 import pyarrow.parquet as pq
+from pandas.api.types import union_categoricals
 
 from arena.errors import ArenaError
 from arena.files import relative_path, write_csv
@@ -46,6 +47,7 @@ REQUIRED = {
 }
 LABELS = ["env", "normal_checkpoint", "normal_algo", "adversary_checkpoint", "adversary_algo", "normal_sha256",
           "adversary_sha256"]
+STRESS_LABELS = [*LABELS, "threat", "variant", "side"]  # a stress run's episodes also name the threat
 SKIPPED = {"report", "disruptors", "intermediate", "cache"}
 
 
@@ -69,8 +71,8 @@ def read_csv(path: Path) -> pd.DataFrame:
     try:
         if path.suffix == ".parquet":  # labels as categories: 9 million rows of them fit in a few MB
             names = pq.read_schema(path).names
-            frame = pq.read_table(path, read_dictionary=[c for c in LABELS if c in names], memory_map=True).to_pandas(
-                self_destruct=True, split_blocks=True)
+            frame = pq.read_table(path, read_dictionary=[c for c in STRESS_LABELS if c in names],
+                                  memory_map=True).to_pandas(self_destruct=True, split_blocks=True)
         else:
             frame = pd.read_csv(path)
     except (OSError, ValueError, pd.errors.ParserError) as error:
@@ -221,10 +223,9 @@ def load_results(paths: list[Path], allow_mixed: bool = False) -> Results:
                           "report them separately")
     if len(episodes) == 1:
         results.episodes = episodes[0]
-    elif episodes:  # categories differ between runs: combined as strings, then made categories again
-        combined = pd.concat([e.astype({c: str for c in LABELS}) for e in episodes], ignore_index=True)
-        results.episodes = combined.drop_duplicates(["env", "normal_sha256", "adversary_sha256", "config"],
-                                                    ignore_index=True).astype(dict.fromkeys(LABELS, "category"))
+    elif episodes:
+        results.episodes = combined_categories(episodes, LABELS).drop_duplicates(
+            ["env", "normal_sha256", "adversary_sha256", "config"], ignore_index=True)
     if curves:
         frame = pd.concat(curves, ignore_index=True)
         results.curves = frame.drop_duplicates(["env", "victim_sha256", "disruptor_seed", *_seat(frame), "episode"],
@@ -236,10 +237,23 @@ def load_results(paths: list[Path], allow_mixed: bool = False) -> Results:
     if training:
         results.training = pd.concat(training, ignore_index=True)
     if stress:  # a result that appears twice (the same threat, strength, teams and configuration) counts once
-        results.stress = pd.concat([frame.astype({c: str for c in LABELS}) for frame in stress], ignore_index=True
-                                   ).drop_duplicates(["env", "variant", "side", "strength", "normal_sha256",
-                                                      "adversary_sha256", "config"], ignore_index=True)
+        results.stress = combined_categories(stress, STRESS_LABELS).drop_duplicates(
+            ["env", "variant", "side", "strength", "normal_sha256", "adversary_sha256", "config"], ignore_index=True)
     return results
+
+
+def combined_categories(frames: list[pd.DataFrame], labels: list[str]) -> pd.DataFrame:
+    """The frames one after another, each label column one categorical over all their categories, sorted (the
+    order strings would have). Labels stay codes of a byte or two per row: as strings, a record's tens of
+    millions of stress episodes would not fit in memory."""
+    frames = [frame.copy(deep=False) for frame in frames]
+    for column in labels:
+        if all(column in frame for frame in frames):
+            categories = union_categoricals([frame[column].astype("category") for frame in frames],
+                                            sort_categories=True).categories
+            for frame in frames:
+                frame[column] = pd.Categorical(frame[column], categories=categories)
+    return pd.concat(frames, ignore_index=True) if len(frames) > 1 else frames[0]
 
 
 def export_episodes(run: Path, out: Path) -> Path:

@@ -52,8 +52,17 @@ def perturbed_view(frame: pd.DataFrame, side: str) -> pd.DataFrame:
         frame = frame.rename(columns=swap)
     labels = ["normal_checkpoint", "normal_algo", "normal_sha256", "adversary_checkpoint", "adversary_algo",
               "adversary_sha256", "config"]
-    return (frame.astype(dict.fromkeys(labels[:-1], str))
+    return (frame.assign(**{label: strings(frame[label]) for label in labels[:-1]})
             .groupby(labels, sort=False, observed=True)[["normal_reward", "adversary_reward"]].mean().reset_index())
+
+
+def strings(column: pd.Series) -> pd.Series:
+    """A label column as strings. A categorical's categories are converted once and taken by code: pandas'
+    astype(str) converts every row, most of a record-sized report's time."""
+    if not isinstance(column.dtype, pd.CategoricalDtype) or column.isna().any():
+        return column.astype(str)
+    names = column.cat.categories.astype(str).to_numpy(dtype=object)
+    return pd.Series(names[column.cat.codes.to_numpy()], index=column.index, name=column.name)
 
 
 def by_strength(episodes: pd.DataFrame) -> Iterator[tuple[tuple[str, str, str], list[float], list[ScenarioRuns]]]:

@@ -175,3 +175,24 @@ def test_episodes_export_to_csv(tmp_path) -> None:
     (tmp_path / "empty").mkdir()
     refused = CliRunner().invoke(app, ["export-episodes", str(tmp_path / "empty")])
     assert refused.exit_code == 1 and "not a cross-play run" in refused.stderr
+
+
+def test_stress_runs_combine_as_categories_and_count_a_repeated_result_once(tmp_path) -> None:
+    """Two stress runs with different teams and threats load as one table whose labels stay categorical (as
+    strings a record's tens of millions of rows would not fit in memory), each label read back as written, and
+    a result both runs hold is counted once."""
+    base = synthetic_episodes(PAPER, noise=1.0)
+    base = base[base["env"] == "keep-away"].assign(threat="obs-noise", variant="obs-noise", side="normal",
+                                                 strength=0.1)
+    other = base[base["normal_algo"] == "maddpg"].assign(threat="mass-shift", variant="mass-shift")
+    for name, frame in (("a", base), ("b", pd.concat([other, base.head(7)]))):  # b repeats 7 of a's results
+        (tmp_path / name).mkdir()
+        write_parquet(frame, tmp_path / name / "stress_episodes.parquet")
+        (tmp_path / name / "run.json").write_text(json.dumps({"command": ["arena", "stress"], "settings": {}}))
+    stress = load_results([tmp_path / "a", tmp_path / "b"]).stress
+    assert stress is not None and len(stress) == len(base) + len(other)
+    labels = ["env", "normal_checkpoint", "adversary_sha256", "threat", "variant", "side"]
+    assert all(isinstance(stress[c].dtype, pd.CategoricalDtype) for c in labels)
+    expected = pd.concat([base, other], ignore_index=True)
+    for column in labels:
+        assert list(stress[column].astype(str)) == list(expected[column].astype(str)), column
