@@ -16,8 +16,8 @@ import csv
 import io
 import os
 import platform
+import secrets
 import shutil
-import tempfile
 from collections.abc import Iterable, Sequence
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
@@ -159,7 +159,10 @@ def add_member(run: Path, relative: str, purpose: str, command: str, zoo: Path =
         raise ZooError(f"{run}: zoo members are trained with one algorithm on both sides")
     destination = member_dir(zoo, relative)
     destination.parent.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(dir=destination.parent, prefix=f".{destination.name}."))
+    # mkdir, not tempfile.mkdtemp: mkdtemp's folder is private (0700) and keeps that mode once renamed, so a member
+    # shipped from it was unreadable to other users of the checkout.
+    staging = destination.parent / f".{destination.name}.{os.getpid()}.{secrets.token_hex(4)}"
+    staging.mkdir()
     try:
         for name in SHIPPED:
             shutil.copy2(run / name, staging / name)

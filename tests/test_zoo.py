@@ -68,6 +68,8 @@ def test_members_are_listed_and_tampering_is_caught(tmp_path) -> None:
     assert sorted(p.name for p in member_dir(zoo, entry.path).iterdir()) == ["curve.csv", "meta.json",
                                                                               "weights.safetensors"]
     assert (entry.env, entry.algo, entry.seed, entry.alpha, entry.episodes) == ("keep-away", "maddpg", 0, None, 40)
+    (tmp_path / "plain").mkdir()  # a member folder is as readable as any folder made here, not private to its writer
+    assert member_dir(zoo, entry.path).stat().st_mode == (tmp_path / "plain").stat().st_mode
 
     write_manifest([replace(entry, seed=3)], zoo)  # a row that disagrees with meta.json
     assert any("seed disagree" in problem for problem in verify(zoo))

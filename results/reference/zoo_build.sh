@@ -12,16 +12,20 @@ args=("$@")
 ./run arena zoo train "${args[@]}" > runs/zoo_build.log 2>&1 &
 build=$!
 commit_new_members() {
+  # The new rows are read from the manifest as staged, not as it is on disk: the build may append a row between
+  # the two reads, and a row is only written once its member folder is complete, so every staged row has its
+  # folder. (Reading the file on disk committed a row without its folder once: physical-deception/maddpg/seed-8.)
   local new
-  new=$(comm -13 <(git show HEAD:$zoo/manifest.csv | cut -d, -f8 | sort) <(cut -d, -f8 "$zoo/manifest.csv" | sort))
+  git add "$zoo/manifest.csv"
+  new=$(comm -13 <(git show HEAD:$zoo/manifest.csv | cut -d, -f8 | sort) <(git show :$zoo/manifest.csv | cut -d, -f8 | sort))
   [ -z "$new" ] && return
-  local count=$(( $(wc -l < "$zoo/manifest.csv") - 1 ))
+  local count=$(( $(git show :$zoo/manifest.csv | wc -l) - 1 ))
   local dirs=()
   for path in $new; do dirs+=("$zoo/$path"); done
-  git add "$zoo/manifest.csv" "$zoo/plan.json" "${dirs[@]}"
+  git add "$zoo/plan.json" "${dirs[@]}"
   for try in 1 2 3 4 5 6; do  # another process may hold git's index lock for a moment
-    git commit -q -m "Zoo: $(echo $new) ($count members listed)" -- "$zoo/manifest.csv" "$zoo/plan.json" "${dirs[@]}" \
-      && break
+    # Without pathspecs: `commit -- paths` would take the manifest from disk again, not as staged.
+    git commit -q -m "Zoo: $(echo $new) ($count members listed)" && break
     sleep 7
   done
 }
