@@ -245,11 +245,15 @@ def _episode_panel(axes: Axes, env: str) -> None:
     axes.margins(x=0.02)
 
 
-def _label_curves(figure: Figure, xlabel: str, ylabel: str, algorithms: list[str]) -> None:
-    """Shared axis labels and one legend by algorithm above the panels of a curve figure."""
+def _label_curves(figure: Figure, xlabel: str, ylabel: str, algorithms: list[str], title: str | None = None
+                  ) -> None:
+    """Shared axis labels and one legend by algorithm above the panels of a curve figure, the figure's `title`
+    as the legend's (a suptitle and an outside legend share the top edge, and constrained layout lays one over
+    the other)."""
     figure.supxlabel(xlabel)
     figure.supylabel(ylabel)
-    figure.legend(handles=_algorithm_handles(algorithms), loc="outside upper center", ncols=len(algorithms))
+    figure.legend(handles=_algorithm_handles(algorithms), loc="outside upper center", ncols=len(algorithms),
+                  title=title)
 
 
 def draw_figure3(curves: pd.DataFrame) -> Figure:
@@ -618,8 +622,7 @@ def draw_robustness(curves: pd.DataFrame, env: str) -> Figure:
                           marker=look["marker"], markevery=_markevery(len(part), slot, len(algorithms)))
             axes.set_title(threat if side == "normal" else f"{threat} (adversary)")
             axes.margins(x=0.02)
-        figure.suptitle(scenario_label(env))
-        _label_curves(figure, "Strength", "Perturbed team's return", algorithms)
+        _label_curves(figure, "Strength", "Perturbed team's return", algorithms, title=scenario_label(env))
     return figure
 
 

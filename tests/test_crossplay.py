@@ -95,6 +95,9 @@ def test_tables_hold_what_they_say(zoo, tmp_path) -> None:
     row = episodes[(episodes.env == "predator-prey") & episodes.normal_checkpoint.str.endswith("pp-m3ddpg-s1")
                    & episodes.adversary_checkpoint.str.endswith("pp-maddpg-s0")]
     assert len(row) == 50 and set(row.normal_algo) == {"m3ddpg"} and set(row.adversary_algo) == {"maddpg"}
+    labels = [c for c in episodes.columns if c.endswith(("env", "checkpoint", "algo", "sha256"))]
+    assert len(labels) == 7 and all(isinstance(episodes[c].dtype, pd.CategoricalDtype) for c in labels)  # codes,
+    # not a string a row: at a record's size the strings would not fit in memory
     matrix = matrix_table(episodes)
     assert len(matrix) == 8 and set(matrix.configs) == {50}
     cell = matrix[(matrix.normal_checkpoint == row.normal_checkpoint.iloc[0])

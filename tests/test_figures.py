@@ -181,6 +181,23 @@ def test_figure3_panels_lines_and_files(tmp_path):
     saved(figure, tmp_path / "figure3")
 
 
+def test_robustness_panels_lines_and_a_title_clear_of_the_legend(tmp_path):
+    rows = [{"env": "predator-prey", "threat": threat, "side": side, "algo": algo, "strength": strength,
+             "mean": 10 - strength, "mean_low": 9 - strength, "mean_high": 11 - strength}
+            for threat, side in [("obs-noise", "normal"), ("traitor", "normal"), ("obs-noise", "adversary")]
+            for algo in ["maddpg", "m3ddpg"] for strength in [0.0, 0.1, 0.2]]
+    figure = figures.draw_robustness(pd.DataFrame(rows), "predator-prey")
+    assert [axes.get_title() for axes in figure.axes] == ["obs-noise", "traitor", "obs-noise (adversary)"]
+    colors = [labels.style("m3ddpg")["color"], labels.style("maddpg")["color"]]
+    assert all([line.get_color() for line in axes.get_lines()] == colors for axes in figure.axes)
+    assert legend_texts(figure) == ["Minimax", "MA"] and figure.legends[0].get_title().get_text() == "Predator-prey"
+    figure.draw_without_rendering()  # lays the figure out: every figure-level text clear of the legend
+    legend = figure.legends[0].get_window_extent()
+    assert not any(text.get_text() and text.get_window_extent().overlaps(legend)
+                   for text in [*figure.texts, figure._suptitle, figure._supxlabel, figure._supylabel] if text)
+    saved(figure, tmp_path / "robustness")
+
+
 def test_figure3_one_victim_algorithm_two_scenarios(tmp_path):
     table = disruption_table(["predator-prey", "keep-away"], ["maddpg"])
     figure = figures.draw_figure3(table)

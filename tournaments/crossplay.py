@@ -109,14 +109,33 @@ def episode_columns(cell: Cell, result: Mapping[str, np.ndarray]) -> dict[str, A
             "normal_sha256": cell.normal.sha256, "adversary_sha256": cell.adversary.sha256}
 
 
+def block_table(blocks: Sequence[Mapping[str, Any]], columns: Sequence[str]) -> pd.DataFrame:
+    """One table of blocks of rows, each block a cell's: its arrays are one per row (a block's length is its
+    "config"'s), its scalars hold for the whole block. A string scalar (a label) becomes one categorical over all
+    blocks, its categories sorted: as pandas strings, a stress record's tens of millions of rows took about
+    25 GB, most of it labels."""
+    lengths = [len(block["config"]) for block in blocks]
+    data: dict[str, Any] = {}
+    for column in columns:
+        values = [block[column] for block in blocks]
+        if isinstance(values[0], str):
+            categories = sorted(set(values))
+            code = {category: index for index, category in enumerate(categories)}
+            data[column] = pd.Categorical.from_codes(np.repeat([code[v] for v in values], lengths), categories)
+        elif np.ndim(values[0]) == 0:
+            data[column] = np.repeat(values, lengths)
+        else:
+            data[column] = np.concatenate(values)
+    return pd.DataFrame(data, columns=list(columns))
+
+
 def episodes_table(cells: Iterable[Cell], results: Mapping[CellId, dict[str, np.ndarray]]) -> pd.DataFrame:
-    frames = [pd.DataFrame(episode_columns(cell, results[cell.id])) for cell in cells]
-    return pd.concat(frames, ignore_index=True)[EPISODE_COLUMNS]
+    return block_table([episode_columns(cell, results[cell.id]) for cell in cells], EPISODE_COLUMNS)
 
 
 def matrix_table(episodes: pd.DataFrame) -> pd.DataFrame:
     """Per-cell means over configurations (`configs` of them), in the order cells were planned."""
-    grouped = episodes.groupby(CELL_COLUMNS, sort=False)
+    grouped = episodes.groupby(CELL_COLUMNS, sort=False, observed=True)
     matrix = grouped[["normal_reward", "adversary_reward"]].mean()
     matrix["configs"] = grouped.size()
     return matrix.reset_index()
@@ -124,7 +143,7 @@ def matrix_table(episodes: pd.DataFrame) -> pd.DataFrame:
 
 def algorithm_table(matrix: pd.DataFrame) -> pd.DataFrame:
     """Mean normal-team reward per scenario and (normal algorithm, adversary algorithm), over cells."""
-    return (matrix.groupby(["env", "normal_algo", "adversary_algo"], sort=False)
+    return (matrix.groupby(["env", "normal_algo", "adversary_algo"], sort=False, observed=True)
             .agg(normal_reward=("normal_reward", "mean"), adversary_reward=("adversary_reward", "mean"),
                  cells=("configs", "size"))
             .reset_index())

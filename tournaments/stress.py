@@ -168,20 +168,19 @@ def cell_jobs(cells: Sequence[StressCell], settings: EvaluationSettings, cache: 
 
 
 def episodes_table(cells: Iterable[StressCell], results: dict[Any, dict[str, np.ndarray]]) -> pd.DataFrame:
-    frames = []
-    for cell in cells:
-        result = results[cell.crossplay.id if cell.threat.strength == 0 else cell.id]
-        frames.append(pd.DataFrame({
-            "threat": cell.threat.name, "variant": cell.threat.label, "side": cell.threat.side,
-            "strength": float(cell.threat.strength), **crossplay.episode_columns(cell.crossplay, result)}))
-    return pd.concat(frames, ignore_index=True)[EPISODE_COLUMNS]
+    return crossplay.block_table([
+        {"threat": cell.threat.name, "variant": cell.threat.label, "side": cell.threat.side,
+         "strength": float(cell.threat.strength),
+         **crossplay.episode_columns(cell.crossplay, results[cell.crossplay.id if cell.threat.strength == 0
+                                                             else cell.id])}
+        for cell in cells], EPISODE_COLUMNS)
 
 
 def means_table(episodes: pd.DataFrame) -> pd.DataFrame:
     """Mean returns per scenario, threat, side, strength and pair of algorithms (over variants, cells and
     configurations), in the order planned."""
     keys = ["env", "threat", "side", "strength", "normal_algo", "adversary_algo"]
-    grouped = episodes.groupby(keys, sort=False)
+    grouped = episodes.groupby(keys, sort=False, observed=True)
     return (grouped.agg(normal_reward=("normal_reward", "mean"), adversary_reward=("adversary_reward", "mean"),
                         episodes=("config", "size")).reset_index())
 
