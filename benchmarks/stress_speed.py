@@ -5,9 +5,10 @@ cross-play cell of the same pair.
 
 A sweep is what `arena stress` computes for a pair: the cross-play cell (strength 0) and one evaluation per
 other strength, each under the threat (a fault or traitor variant: its first agent; a traitor's training is not
-timed, it is a disruptor run). Times are the best of `--repeats` after a warm-up, on the zoo's seed-0 MADDPG
-normal team against its seed-0 M3DDPG adversary. The issue's goal: at most 5 cells for the noise, fault and
-shift threats, at most 30 for the gradient attack.
+timed, it is a disruptor run). Times are the best of `--repeats` rounds after a warm-up, each round timing the
+cell and then every strength once, so that the machine's drift reaches the cell and the sweep alike; on the
+zoo's seed-0 MADDPG normal team against its seed-0 M3DDPG adversary. The issue's goal: at most 5 cells for the
+noise, fault and shift threats, at most 30 for the gradient attack.
 """
 
 from __future__ import annotations
@@ -32,16 +33,18 @@ from tournaments.threats import THREATS, Threat, ThreatError, make_threat
 TINY_TRAITOR = {"episodes": 100, "eval_every": 100, "configs": 64}
 
 
-def timed(env: str, teams: tuple[Team, Team], settings: EvaluationSettings, threats: list[Threat],
-          repeats: int) -> float:
-    """Seconds of one evaluation of the pair under `threats`: the best of `repeats` after a warm-up."""
-    evaluate(env, *teams, settings, threats=threats)
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        evaluate(env, *teams, settings, threats=threats)
-        times.append(time.perf_counter() - start)
-    return min(times)
+def timed(env: str, teams: tuple[Team, Team], settings: EvaluationSettings, cases: list[list[Threat]],
+          repeats: int) -> list[float]:
+    """Seconds of one evaluation of the pair under each case's threats: the best of `repeats` interleaved rounds
+    after a warm-up."""
+    best = [float("inf")] * len(cases)
+    for round_ in range(repeats + 1):
+        for index, threats in enumerate(cases):
+            start = time.perf_counter()
+            evaluate(env, *teams, settings, threats=threats)
+            if round_:  # the first round warms up
+                best[index] = min(best[index], time.perf_counter() - start)
+    return best
 
 
 def main() -> None:
@@ -61,8 +64,6 @@ def main() -> None:
         normal = next(m for m in members if m.label == f"zoo/{env}/maddpg/seed-0")
         adversary = next(m for m in members if m.label == f"zoo/{env}/m3ddpg/seed-0")
         teams = normal.team("normal"), adversary.team("adversary")
-
-        cell = timed(env, teams, settings, [], args.repeats)
         for name in names:
             params = TINY_TRAITOR if name == "traitor" else {}
             try:
@@ -73,9 +74,11 @@ def main() -> None:
                 continue
             variant = threat.variants(normal.checkpoint.spec)[0]
             bound = variant.prepare([normal], settings, Execution(jobs=1))[normal.sha256]
-            sweep = cell + sum(timed(env, teams, settings, [replace(bound, strength=s)], args.repeats)
-                               for s in THREATS[name].suite[1:])
-            print(f"{env:22} {name:18} {cell:8.3f} {sweep:8.3f} {sweep / cell:6.1f}", flush=True)
+            cell, *perturbed = timed(env, teams, settings,
+                                     [[], *([replace(bound, strength=s)] for s in THREATS[name].suite[1:])],
+                                     args.repeats)
+            sweep = cell + sum(perturbed)
+            print(f"{env:22} {name:18} {cell:8.3f} {sweep:8.3f} {sweep / cell:6.2f}", flush=True)
 
 
 if __name__ == "__main__":

@@ -107,9 +107,11 @@ def noise_uniforms(scenario: str, noise_seed: int, width: int | None = None) -> 
     return torch.cat((shared, wide_uniforms(spec.name, noise_seed)[..., : width - spec.action_width]), -1)
 
 
+@lru_cache(maxsize=8)
 def gumbel_noise(scenario: str, noise_seed: int, lo: int, hi: int, dtype: torch.dtype,
                  device: torch.device, width: int | None = None) -> Tensor:
-    """-log(-log U) for configurations lo..hi-1, laid out (steps, N, B, width) for the stacked logits."""
+    """-log(-log U) for configurations lo..hi-1, laid out (steps, N, B, width) for the stacked logits: computed
+    once per process for the same arguments, not once per cell (the same floats; read-only to its users)."""
     u = noise_uniforms(scenario, noise_seed, width)[lo:hi].permute(1, 2, 0, 3)
     return (-torch.log(-torch.log(u))).to(dtype=dtype, device=device).contiguous()
 

@@ -84,14 +84,20 @@ class Episode:
         return [self.spec.agents.index(agent) for agent in agents]
 
     def draws(self, name: str, width: int, kind: str = "normal") -> Tensor:
-        """This step's draws of stream `name` for this block's configurations: (N, B, width). The block's draws
-        of every step are laid out and converted once, on first use."""
-        key = f"draws:{name}:{width}:{kind}"
-        if key not in self.memory:
-            block = stream(self.spec.name, self.noise_seed, name, width, kind)[self.lo:self.hi]
-            self.memory[key] = block.permute(1, 2, 0, 3).to(dtype=self.dtype, device=self.device).contiguous()
-        steps: Tensor = self.memory[key]
+        """This step's draws of stream `name` for this block's configurations: (N, B, width)."""
+        steps = stream_steps(self.spec.name, self.noise_seed, name, width, kind, self.lo, self.hi, self.dtype,
+                             self.device)
         return steps[self.step]
+
+
+@lru_cache(maxsize=6)
+def stream_steps(scenario: str, noise_seed: int, name: str, width: int, kind: str, lo: int, hi: int,
+                 dtype: torch.dtype, device: torch.device) -> Tensor:
+    """`stream`'s rows lo .. hi - 1 laid out by step, (MAX_CYCLES, agents, hi - lo, width), in `dtype` on
+    `device`: once per process, not once per evaluation, since the strided copy of megabytes cost a sweep's
+    perturbed evaluation up to a quarter of a cell (README, Speed). Read-only to its users."""
+    block = stream(scenario, noise_seed, name, width, kind)[lo:hi]
+    return block.permute(1, 2, 0, 3).to(dtype=dtype, device=device).contiguous()
 
 
 @dataclass(frozen=True)
