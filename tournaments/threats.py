@@ -94,8 +94,8 @@ class Episode:
 def stream_steps(scenario: str, noise_seed: int, name: str, width: int, kind: str, lo: int, hi: int,
                  dtype: torch.dtype, device: torch.device) -> Tensor:
     """`stream`'s rows lo .. hi - 1 laid out by step, (MAX_CYCLES, agents, hi - lo, width), in `dtype` on
-    `device`: once per process, not once per evaluation, since the strided copy of megabytes cost a sweep's
-    perturbed evaluation up to a quarter of a cell (README, Speed). Read-only to its users."""
+    `device`: once per process, not once per evaluation (the strided copy of megabytes took 13-30 ms of each,
+    README's Speed). Read-only to its users."""
     block = stream(scenario, noise_seed, name, width, kind)[lo:hi]
     return block.permute(1, 2, 0, 3).to(dtype=dtype, device=device).contiguous()
 
