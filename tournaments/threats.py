@@ -48,10 +48,10 @@ class ThreatError(ArenaError):
     """An unknown threat, a strength outside its range, or a threat that does not apply to a scenario or team."""
 
 
-@lru_cache(maxsize=6)
 def stream(scenario: str, noise_seed: int, name: str, width: int, kind: str) -> Tensor:
     """The fixed draws of stream `name`: (SET_SIZE, MAX_CYCLES, agents, width) float64, standard normal or
-    uniform on [0, 1), from a seed made of the noise seed and the name (so streams are independent)."""
+    uniform on [0, 1), from a seed made of the noise seed and the name (so streams are independent). Not cached:
+    evaluations read them through `stream_steps`, which is."""
     spec = get(scenario)
     digest = hashlib.sha256(f"threat-stream:{noise_seed}:{name}:{kind}".encode()).digest()
     generator = torch.Generator().manual_seed(int.from_bytes(digest[:8], "little") >> 1)

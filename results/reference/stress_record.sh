@@ -2,8 +2,8 @@
 # The record's stress run (README "Robustness beyond opponents"): the default suite (`--threat all`, every threat
 # at its own five strengths where it applies) on the zoo's members of seeds 0-2 (PLAN.md, the stress record's
 # entry), the normal teams perturbed; then its report. One run per scenario (runs/record/stress/<scenario>): the
-# pinned sources hold a run's whole episode table in memory, an estimated 26 GB for all four scenarios' 62 million rows,
-# and predator-prey's 22 million alone fit (PLAN.md, 2026-12-18). The runs' small files and the report are copied
+# pinned sources hold a run's whole episode table in memory, about 25 GB for all four scenarios' 59 million rows,
+# and predator-prey's alone fit (PLAN.md, 2026-12-18). The runs' small files and the report are copied
 # to results/reference/stress/ and committed; the per-episode files stay in runs/record/stress. Safe to rerun:
 # finished cells and traitors come back from the cache (runs/cache), and an interrupted run continues from them.
 # The run may span sessions while the code moves on, so it runs on the sources of one commit (CODE_COMMIT, the
