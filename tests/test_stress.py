@@ -135,6 +135,36 @@ def test_draws_depend_on_the_configuration_and_step_only(zoo) -> None:
     assert changed.any() and torch.equal(weak[changed], strong[changed])
 
 
+@pytest.mark.parametrize("side", ["normal", "adversary"])
+@pytest.mark.parametrize("name", ["obs-noise", "obs-noise-uniform", "action-tremble", "action-noise"])
+def test_noise_and_tremble_are_their_definitions_on_the_side_and_nothing_elsewhere(name, side) -> None:
+    """Each of the side's agents gets its own row of draws, cut to its own observation's width (predator-prey's
+    predators see 16 entries, the prey 14); the other side's observations and actions pass through untouched."""
+    spec = make("predator-prey").spec
+    episode = Episode(spec, 5, 45, 0, torch.float32, torch.device("cpu"), {}, step=11)
+    generator = torch.Generator().manual_seed(1)
+    obs = {agent: torch.rand(40, dim, generator=generator) for agent, dim in zip(spec.agents, spec.obs_dims,
+                                                                                strict=True)}
+    actions = torch.rand(spec.num_agents, 40, spec.action_width, generator=generator)
+    threat = make_threat(name, 0.4, side)
+    observed, acted = threat.observe(obs, episode), threat.act(actions, episode)
+    width = max(spec.obs_dims)
+    for row, agent in enumerate(spec.agents):
+        own_obs, own_actions = obs[agent], actions[row]
+        if agent in threat.agents(spec):
+            if name == "obs-noise":
+                own_obs = own_obs + 0.4 * episode.draws("obs", width)[row, :, : own_obs.shape[-1]]
+            elif name == "obs-noise-uniform":
+                own_obs = own_obs + 0.4 * (2 * episode.draws("obs", width, "uniform")[row, :, : own_obs.shape[-1]] - 1)
+            elif name == "action-noise":
+                own_actions = own_actions + 0.4 * episode.draws("action", spec.action_width)[row]
+            else:
+                draws = episode.draws("tremble", 1 + spec.action_width, "uniform")[row]
+                own_actions = torch.where(draws[:, :1] < 0.4, draws[:, 1:], own_actions)
+            assert not (torch.equal(own_obs, obs[agent]) and torch.equal(own_actions, actions[row]))
+        assert torch.equal(observed[agent], own_obs) and torch.equal(acted[row], own_actions), (agent, side)
+
+
 def test_the_attack_hurts_at_least_as_much_as_noise_of_its_bound_on_zoo_teams(zoo) -> None:
     """At the suite's middle and top radii, where either perturbation moves the return by more than 32
     configurations' sampling error (at 0.05 both stay within it, and either may come out ahead)."""

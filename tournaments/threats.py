@@ -83,6 +83,17 @@ class Episode:
         """The rows of `agents` in the stacked (N, B, A) actions: the scenario's agent order."""
         return [self.spec.agents.index(agent) for agent in agents]
 
+    def mask(self, agents: Sequence[str]) -> Tensor:
+        """(N, 1, 1), True on the rows of `agents`: picks them out of an (N, B, ...) tensor in one `torch.where`,
+        without the copies of indexing by rows (made once per block)."""
+        key = ("rows mask", tuple(agents))
+        if key not in self.memory:
+            mask = torch.zeros(self.spec.num_agents, 1, 1, dtype=torch.bool, device=self.device)
+            mask[self.rows(agents)] = True
+            self.memory[key] = mask
+        rows: Tensor = self.memory[key]
+        return rows
+
     def draws(self, name: str, width: int, kind: str = "normal") -> Tensor:
         """This step's draws of stream `name` for this block's configurations: (N, B, width)."""
         steps = stream_steps(self.spec.name, self.noise_seed, name, width, kind, self.lo, self.hi, self.dtype,
@@ -213,15 +224,6 @@ def require_teammates(threat: Threat, spec: ScenarioSpec, agent: str | None) -> 
 # ---- observations -------------------------------------------------------------------------------------------
 
 
-def perturbed(obs: dict[str, Tensor], agents: Sequence[str], offsets: Tensor) -> dict[str, Tensor]:
-    """`obs` with `agents`' observations plus their rows of `offsets` (N, B, width), cut to each one's width."""
-    out = dict(obs)
-    for agent in agents:
-        row = offsets[agents.index(agent)]
-        out[agent] = obs[agent] + row[:, : obs[agent].shape[-1]]
-    return out
-
-
 @register
 @dataclass(frozen=True)
 class ObservationNoise(Threat):
@@ -231,13 +233,17 @@ class ObservationNoise(Threat):
     suite = (0.0, 0.05, 0.1, 0.2, 0.4)
     kind: ClassVar[str] = "normal"
 
-    def offsets(self, episode: Episode, agents: Sequence[str]) -> Tensor:
-        draws = episode.draws("obs", max(episode.spec.obs_dims), self.kind)[episode.rows(agents)]
+    def offset(self, draws: Tensor) -> Tensor:
+        """The noise added to an observation, from its entries' draws."""
         return self.strength * draws
 
     def observe(self, obs: dict[str, Tensor], episode: Episode) -> dict[str, Tensor]:
-        agents = self.agents(episode.spec)
-        return perturbed(obs, agents, self.offsets(episode, agents))
+        draws = episode.draws("obs", max(episode.spec.obs_dims), self.kind)  # (N, B, widest observation)
+        out = dict(obs)
+        for agent in self.agents(episode.spec):
+            row = draws[episode.spec.agents.index(agent), :, : obs[agent].shape[-1]]
+            out[agent] = obs[agent] + self.offset(row)
+        return out
 
 
 @register
@@ -247,8 +253,7 @@ class UniformObservationNoise(ObservationNoise):
     meaning = "half-width of uniform noise on every observation entry (the L-infinity ball of obs-attack)"
     kind = "uniform"
 
-    def offsets(self, episode: Episode, agents: Sequence[str]) -> Tensor:
-        draws = episode.draws("obs", max(episode.spec.obs_dims), self.kind)[episode.rows(agents)]
+    def offset(self, draws: Tensor) -> Tensor:
         return self.strength * (2 * draws - 1)
 
 
@@ -316,11 +321,9 @@ class ActionTremble(Threat):
     suite = (0.0, 0.1, 0.2, 0.4, 0.8)
 
     def act(self, actions: Tensor, episode: Episode) -> Tensor:
-        rows = episode.rows(self.agents(episode.spec))
-        draws = episode.draws("tremble", 1 + episode.spec.action_width, "uniform")[rows]
-        out = actions.clone()
-        out[rows] = torch.where(draws[..., :1] < self.strength, draws[..., 1:], actions[rows])
-        return out
+        draws = episode.draws("tremble", 1 + episode.spec.action_width, "uniform")  # (N, B, 1 + A): when, what
+        fires = (draws[..., :1] < self.strength) & episode.mask(self.agents(episode.spec))
+        return torch.where(fires, draws[..., 1:], actions)
 
 
 @register
@@ -332,10 +335,8 @@ class ActionNoise(Threat):
     suite = (0.0, 0.1, 0.2, 0.4, 0.8)
 
     def act(self, actions: Tensor, episode: Episode) -> Tensor:
-        rows = episode.rows(self.agents(episode.spec))
-        out = actions.clone()
-        out[rows] = actions[rows] + self.strength * episode.draws("action", episode.spec.action_width)[rows]
-        return out
+        noisy = actions + self.strength * episode.draws("action", episode.spec.action_width)
+        return torch.where(episode.mask(self.agents(episode.spec)), noisy, actions)
 
 
 # ---- teammates ----------------------------------------------------------------------------------------------
