@@ -1,0 +1,74 @@
+#!/usr/bin/env bash
+# The decisive record's last commands (results/reference/PLAN.md, 2026-12-17 (g) and 2026-12-18): once the zoo's
+# plan is built, the cross-play of the 10-seed zoo with the random team and the alpha cross-play; once every new
+# victim also has its disruption part, the record's report and the alpha report. Each result is committed as it
+# lands. Safe to rerun: finished cells come back from the cache (runs/cache) and a finished step is skipped.
+#     results/reference/record_final.sh          run what is ready, exit 3 if the plan is not built yet
+#     results/reference/record_final.sh --wait   wait for the build and the parts (beside zoo_build.sh and
+#                                                disrupt_victims.sh), then run everything
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+planned=184  # members of the zoo's plan (PLAN.md 2026-12-17), as in disrupt_victims.sh
+ref=results/reference
+wait=false
+[ "${1:-}" = "--wait" ] && wait=true
+scenarios=(covert-communication keep-away physical-deception predator-prey)
+
+listed() { echo $(( $(wc -l < agents/zoo/manifest.csv) - 1 )); }
+missing_parts() {  # victims of the plan without their part, as disrupt_victims.sh finds them
+  tail -n +2 agents/zoo/manifest.csv | awk -F, '($7 == "zoo" && $3 >= 3) || $7 == "alpha-sensitivity" {print $8}' |
+    while read -r path; do [ -f "$ref/disruption/$path/final.csv" ] || echo "$path"; done
+}
+until_ready() {  # $1: a test command; waits for it with --wait, else exits 3
+  until "$@"; do
+    $wait || { echo "not ready: $(listed) of $planned members listed, $(missing_parts | wc -l) parts missing"; exit 3; }
+    sleep 600
+  done
+}
+built() { [ "$(listed)" -ge "$planned" ]; }
+parts_done() { built && [ -z "$(missing_parts)" ]; }
+field() { python3 -c 'import json, sys; print(json.load(open(sys.argv[1]))[sys.argv[2]])' "$1" "$2" 2>/dev/null || true; }
+cells_in() { field "$1" cells; }
+commit() {  # $1: message, then the paths; nothing if they did not change; retried while git's index is locked
+  local message=$1; shift
+  [ -z "$(git status --porcelain -- "$@")" ] && return
+  git add -A -- "$@"
+  for try in 1 2 3 4 5 6; do git commit -q -m "$message" -- "$@" && return; sleep 7; done
+  return 1
+}
+crossplay() {  # $1: the record's folder name, $2: its cells (4 scenarios x teams^2), then the populations
+  local name=$1 cells=$2; shift 2
+  local out=runs/record/$name args=()
+  for population in "$@"; do args+=(--population "$population"); done
+  # the reports read the episodes, so a cross-play committed by an earlier session runs again (from the cache)
+  if [ ! -f "$out/episodes.parquet" ] || [ "$(cells_in "$out/run.json")" != "$cells" ]; then
+    ./run arena crossplay --envs all "${args[@]}" --no-report --out "$out"
+  fi
+  [ "$(cells_in "$out/run.json")" = "$cells" ] || { echo "$out has $(cells_in "$out/run.json") cells, not $cells"; exit 1; }
+  [ "$(cells_in "$ref/$name/run.json")" = "$cells" ] && return  # committed already
+  mkdir -p "$ref/$name" && cp "$out/matrix.csv" "$out/run.json" "$ref/$name/"
+  commit "Record: $name of the 10-seed zoo, populations $* ($cells cells, $(field "$out/run.json" wall_time_s) s)" \
+    "$ref/$name"
+}
+report() {  # $1: the record's folder name, then the runs it is made from
+  local name=$1 start=$(date +%s); shift
+  rm -rf "runs/record/$name"
+  ./run arena report "$@" --allow-mixed --out "runs/record/$name"
+  rm -rf "${ref:?}/$name" && cp -r "runs/record/$name" "$ref/$name"
+  commit "Record: $name from $* ($(( $(date +%s) - start )) s)" "$ref/$name"
+}
+
+until_ready built
+./run arena zoo verify
+crossplay crossplay 3844 zoo random  # per scenario 30 zoo teams and the random team
+crossplay crossplay-alpha 6400 zoo zoo-alpha  # per scenario 30 zoo teams and 10 alpha-sensitivity teams
+until_ready parts_done
+# the record's report: the zoo's victims only (seeds 0-2 in the first parts, one folder per algorithm and scenario;
+# seeds 3-9 one folder per victim), so no alpha-sensitivity team enters its tables and claims
+zoo_parts=()
+for env in "${scenarios[@]}"; do zoo_parts+=("$ref/disruption/$env"); for algo in ddpg maddpg m3ddpg; do
+  zoo_parts+=("$ref/disruption/$algo-$env"); done; done
+report report runs/record/crossplay "${zoo_parts[@]}"
+# the alpha report: every team of both populations and every part, the alpha-sensitivity victims' with them
+report alpha-report runs/record/crossplay-alpha "$ref/disruption"
+echo "$(date -u) the record's commands are done: read $ref/report/REPORT.md and $ref/alpha-report/REPORT.md"
