@@ -10,9 +10,6 @@ import torch
 # under pytest-xdist each worker gets its share of the cores, so torch's thread pools do not oversubscribe them
 _workers = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
 torch.set_num_threads(max(1, (os.cpu_count() or 1) // _workers))
-# and inductor compiles its C++ in this process: its default pool of one compiler process per core (each importing
-# torch first) only adds work where every core already runs a worker. Inherited by the CLI's subprocesses.
-os.environ.setdefault("TORCHINDUCTOR_COMPILE_THREADS", "1")
 
 # Started as a background job of a non-interactive shell (`pytest &` in a script), this process inherits SIGINT
 # ignored, and an ignored signal stays ignored across exec: the Ctrl-C tests' subprocesses would never see theirs.

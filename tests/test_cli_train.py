@@ -70,8 +70,6 @@ def test_bad_values_get_one_line(args: list[str], message: str) -> None:
     assert done.stderr.strip().count("\n") == 0 and message in done.stderr, done.stderr
 
 
-# the same M3DDPG keep-away round as test_learner's compiled test: in one worker, the second finds inductor's cache
-@pytest.mark.xdist_group("compiled-m3ddpg-keep-away")
 def test_compiled_training_and_a_missing_compiler(tmp_path) -> None:
     out = tmp_path / "compiled"
     done = arena("train", "--env", "keep-away", "--algo", "m3ddpg", "--alpha", "0.1", "--episodes", "100",

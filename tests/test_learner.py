@@ -437,7 +437,6 @@ def test_update_round_equals_autograd(scenario: str, algorithms: str | dict[str,
         torch.testing.assert_close(a, b, rtol=1e-9, atol=1e-11)
 
 
-@pytest.mark.xdist_group("compiled-m3ddpg-keep-away")  # test_cli_train compiles the same round
 def test_compiled_update_round_matches_eager() -> None:
     """`compile=True` (torch.compile of the gradients and the Adam step) gives the eager round's parameters to
     float32 rounding: the same random numbers, the same algorithm."""
