@@ -55,7 +55,8 @@ report() {  # $1: the record's folder name, then the runs it is made from
   rm -rf "runs/record/$name"
   ./run arena report "$@" --allow-mixed --out "runs/record/$name"
   rm -rf "${ref:?}/$name" && cp -r "runs/record/$name" "$ref/$name"
-  commit "Record: $name from $* ($(( $(date +%s) - start )) s)" "$ref/$name"
+  commit "Record: $name, arena report of $1 and $(( $# - 1 )) disruption folders ($(( $(date +%s) - start )) s)" \
+    "$ref/$name"
 }
 
 until_ready built
