@@ -88,11 +88,10 @@ class Episode:
         without the copies of indexing by rows (made once per block)."""
         key = ("rows mask", tuple(agents))
         if key not in self.memory:
-            mask = torch.zeros(self.spec.num_agents, 1, 1, dtype=torch.bool, device=self.device)
-            mask[self.rows(agents)] = True
-            self.memory[key] = mask
-        rows: Tensor = self.memory[key]
-        return rows
+            self.memory[key] = torch.zeros(self.spec.num_agents, 1, 1, dtype=torch.bool, device=self.device)
+            self.memory[key][self.rows(agents)] = True
+        mask: Tensor = self.memory[key]
+        return mask
 
     def draws(self, name: str, width: int, kind: str = "normal") -> Tensor:
         """This step's draws of stream `name` for this block's configurations: (N, B, width)."""

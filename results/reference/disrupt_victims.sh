@@ -8,15 +8,11 @@
 set -uo pipefail
 cd "$(dirname "$0")/../.."
 export OMP_NUM_THREADS=1
-planned=184  # members of the zoo's plan (PLAN.md 2026-12-17): 60 first, 84 zoo seeds 3-9, 40 sensitivity
-pending() {  # manifest paths (column 8) of new victims without a part: purpose (7) zoo with seed (3) >= 3
-  tail -n +2 agents/zoo/manifest.csv | awk -F, '($7 == "zoo" && $3 >= 3) || $7 == "alpha-sensitivity" {print $8}' |
-    while read -r path; do [ -f "results/reference/disruption/$path/final.csv" ] || echo "$path"; done
-}
+source results/reference/record_plan.sh  # planned, listed, pending
 while true; do
   todo=$(pending)
   if [ -z "$todo" ]; then
-    [ "$(( $(wc -l < agents/zoo/manifest.csv) - 1 ))" -ge "$planned" ] && break
+    [ "$(listed)" -ge "$planned" ] && break
     sleep 300
     continue
   fi

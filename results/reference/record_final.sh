@@ -8,25 +8,20 @@
 #                                                disrupt_victims.sh), then run everything
 set -euo pipefail
 cd "$(dirname "$0")/../.."
-planned=184  # members of the zoo's plan (PLAN.md 2026-12-17), as in disrupt_victims.sh
+source results/reference/record_plan.sh  # planned, listed, pending
 ref=results/reference
 wait=false
 [ "${1:-}" = "--wait" ] && wait=true
 scenarios=(covert-communication keep-away physical-deception predator-prey)
 
-listed() { echo $(( $(wc -l < agents/zoo/manifest.csv) - 1 )); }
-missing_parts() {  # victims of the plan without their part, as disrupt_victims.sh finds them
-  tail -n +2 agents/zoo/manifest.csv | awk -F, '($7 == "zoo" && $3 >= 3) || $7 == "alpha-sensitivity" {print $8}' |
-    while read -r path; do [ -f "$ref/disruption/$path/final.csv" ] || echo "$path"; done
-}
 until_ready() {  # $1: a test command; waits for it with --wait, else exits 3
   until "$@"; do
-    $wait || { echo "not ready: $(listed) of $planned members listed, $(missing_parts | wc -l) parts missing"; exit 3; }
+    $wait || { echo "not ready: $(listed) of $planned members listed, $(pending | wc -l) parts missing"; exit 3; }
     sleep 600
   done
 }
 built() { [ "$(listed)" -ge "$planned" ]; }
-parts_done() { built && [ -z "$(missing_parts)" ]; }
+parts_done() { built && [ -z "$(pending)" ]; }
 field() { python3 -c 'import json, sys; print(json.load(open(sys.argv[1]))[sys.argv[2]])' "$1" "$2" 2>/dev/null || true; }
 cells_in() { field "$1" cells; }
 commit() {  # $1: message, then the paths; nothing if they did not change; retried while git's index is locked
