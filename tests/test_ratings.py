@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import cvxpy
 import numpy as np
 import pandas as pd
 import pytest
@@ -15,7 +16,7 @@ from arena.cli import app
 from results import aggregates
 from results.exports import marl_eval
 from results.loading import ReportError, load_crossplay, matrix_episodes
-from results.ratings import RATINGS
+from results.ratings import RATINGS, nash
 from results.ratings.game import GameData
 from results.ratings.nash import max_entropy_nash, normalised
 from results.ratings.population import RatingSettings, rate
@@ -56,6 +57,23 @@ def test_rock_paper_scissors_has_the_uniform_nash_and_equal_alpha_rank_masses() 
     assert masses.to_numpy() == pytest.approx(np.full(6, 1 / 3), abs=1e-9)
     agents, tasks = max_entropy_nash(normalised(RPS))
     assert agents == pytest.approx(np.full(3, 1 / 3), abs=1e-5) and tasks == pytest.approx(np.full(3, 1 / 3), abs=1e-5)
+
+
+def test_a_nash_is_taken_only_when_its_equilibrium_gap_is_within_the_tolerance(monkeypatch) -> None:
+    rng = np.random.default_rng(3)
+    for shape in ((3, 3), (6, 4), (12, 12)):
+        scores = normalised(rng.uniform(0, 1, shape))
+        agents, tasks = max_entropy_nash(scores)
+        assert nash.equilibrium_gap(scores, agents, tasks) <= nash.GAP
+        assert agents.sum() == pytest.approx(1.0) and tasks.sum() == pytest.approx(1.0) and (agents >= 0).all()
+    # a solver stopped after two iterations returns a solution cvxpy calls inaccurate, far from any Nash: it is
+    # refused, and a game no solver solves is not rated, with the reason
+    scores = normalised(rng.uniform(0, 1, (5, 5)))
+    monkeypatch.setattr(nash, "SOLVERS", ((cvxpy.SCS, {"max_iters": 2}),))
+    assert np.isnan(max_entropy_nash(scores)[0]).all() and np.isnan(max_entropy_nash(scores)[1]).all()
+    table = team_ratings(game_episodes(scores, -scores))
+    found = table[table.rating == "nash"]
+    assert found.note.str.contains("not defined: no solver found the game's Nash").all() and found.value.isna().all()
 
 
 def test_a_dominant_team_ranks_first_in_every_rating() -> None:
