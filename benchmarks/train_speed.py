@@ -4,9 +4,9 @@
                                      [--episodes 60000] [--num-envs 100] [--jobs 1] [--device cpu]
                                      [--compile]
 
-Measures the sustained float32 matmul rate in this process (a 2048^3 product on CPU, 8192^3 on a GPU) and the
-FLOPs of one run's update round and acting step (counted by torch's FlopCounterMode). Then, for each algorithm
-and each K, trains seeds 0..K-1 as one batch (`agents.training.train_runs`) for `--episodes` and prints the
+Counts the FLOPs of one run's update round and acting step (torch's FlopCounterMode). Then, for each algorithm
+and each K, measures the sustained float32 matmul rate in this process (a 2048^3 product on CPU, 8192^3 on a
+GPU) and trains seeds 0..K-1 as one batch (`agents.training.train_runs`) for `--episodes` and prints the
 per-run wall time (batch wall time / K), the per-run floor (that run's FLOPs at the matmul rate) and their
 ratio; a fraction of the paper's 60,000 episodes is also projected to the whole budget by FLOPs. With
 `--jobs J`, J such batches train at once in processes of their own (as `arena zoo train --jobs J --batch K`
@@ -222,25 +222,27 @@ def main() -> None:
     parser.add_argument("--compile", action="store_true", help="train with torch.compile (arena train --compile)")
     args = parser.parse_args()
     hp = Hyperparameters()
-    rate = matmul_rate(args.device)
     print(f"# {os.cpu_count()} cores, torch {torch.__version__}, {torch.get_num_threads()} threads, {args.device}, "
           f"{args.num_envs} worlds per run, {args.episodes} episodes per run, {args.jobs} process(es), "
           f"{'compiled' if args.compile else 'eager'}")
-    print(f"matmul rate: {rate / 1e9:.1f} GFLOP/s")
     rounds, steps = rounds_and_steps(args.episodes, args.num_envs, hp)
     full_rounds, full_steps = rounds_and_steps(BUDGET, args.num_envs, hp)
     best: dict[str, tuple[float, int]] = {}
     for algo in args.algos.split(","):
         per_round, per_step = flops_per_round_and_step(args.env, algo, hp, args.num_envs)
-        floor = (per_round * rounds + per_step * steps) / rate
+        flops = per_round * rounds + per_step * steps
         scale = (per_round * full_rounds + per_step * full_steps) / (per_round * rounds + per_step * steps)
         print(f"{algo}: {rounds} update rounds x {per_round / 1e9:.3f} GFLOP + {steps} steps x "
-              f"{per_step / 1e6:.2f} MFLOP per run; floor {floor:.1f} s per run")
+              f"{per_step / 1e6:.2f} MFLOP per run ({flops / 1e9:.0f} GFLOP)")
         for k in (int(value) for value in args.runs.split(",")):
             config = TrainConfig(args.env, normal_algo=algo, adversary_algo=algo, episodes=args.episodes,
                                  num_envs=args.num_envs, log_every=args.episodes, save_every=args.episodes,
                                  device=args.device, compile=args.compile)
             runs = k * args.jobs
+            # this host's matmul rate drifts by tens of percent over minutes: each K's floor is taken at the rate
+            # measured just before it trains
+            rate = matmul_rate(args.device)
+            floor = flops / rate
             with tempfile.TemporaryDirectory() as out, Utilisation() as gpu, RoundClock(args.device) as clock:
                 start = time.perf_counter()
                 if args.jobs == 1:
@@ -254,7 +256,8 @@ def main() -> None:
                 best[algo] = (ratio, k)
             budget = f"; {seconds * scale:.0f} s projected for {BUDGET} episodes" if args.episodes != BUDGET else ""
             utilisation = f"; GPU {gpu.mean:.0f}% busy" if args.device.startswith("cuda") and gpu.mean else ""
-            print(f"  K={k}: {seconds:.2f} s per run ({ratio:.2f}x floor){budget}{utilisation}", flush=True)
+            print(f"  K={k}: {seconds:.2f} s per run, floor {floor:.1f} s at {rate / 1e9:.1f} GFLOP/s ({ratio:.2f}x)"
+                  f"{budget}{utilisation}", flush=True)
             if args.jobs == 1:  # the rounds are timed in this process only
                 in_rounds, rounds_floor = clock.seconds / k, per_round * rounds / rate
                 share = products_share(*stacked(args.env, algo, hp, k, args.device))
