@@ -59,18 +59,23 @@ def matmul_rate(device: str, repeats: int = 20) -> float:
     return 2 * size**3 * repeats / (time.perf_counter() - start)
 
 
-def stacked(scenario: str, algo: str, hp: Hyperparameters, runs: int, device: str = "cpu"
-            ) -> tuple[Learner, ReplayBuffer, list[torch.Generator]]:
-    """A learner of `runs` runs of `algo` and a replay of random transitions for each, with their generators."""
+# a replay as full as a twelfth of the budget leaves it: a round's minibatch gather over 150,000 to 1,000,000 rows a run
+# cost the same, over a cache-resident 4096 rows about 11% less (K = 4, interleaved)
+REPLAY_ROWS = 150_000
+
+
+def stacked(scenario: str, algo: str, hp: Hyperparameters, runs: int, device: str = "cpu",
+            rows: int = REPLAY_ROWS) -> tuple[Learner, ReplayBuffer, list[torch.Generator]]:
+    """A learner of `runs` runs of `algo` and a replay of `rows` random transitions for each, with their
+    generators."""
     spec = get(scenario)
     learner = Learner(spec, [dict.fromkeys(spec.agents, algo)] * runs, [hp] * runs,
                       [torch.Generator().manual_seed(run) for run in range(runs)], device=device)
-    n = 4 * hp.batch_size
-    replay = ReplayBuffer(n, spec.num_agents, learner.max_obs, spec.act_dim, device=device, runs=runs)
-    replay.add(Batch(torch.randn(runs, n, spec.num_agents, learner.max_obs, device=device),
-                     torch.rand(runs, n, spec.num_agents, spec.act_dim, device=device),
-                     torch.randn(runs, n, spec.num_agents, device=device),
-                     torch.randn(runs, n, spec.num_agents, learner.max_obs, device=device)))
+    replay = ReplayBuffer(rows, spec.num_agents, learner.max_obs, spec.act_dim, device=device, runs=runs)
+    replay.add(Batch(torch.randn(runs, rows, spec.num_agents, learner.max_obs, device=device),
+                     torch.rand(runs, rows, spec.num_agents, spec.act_dim, device=device),
+                     torch.randn(runs, rows, spec.num_agents, device=device),
+                     torch.randn(runs, rows, spec.num_agents, learner.max_obs, device=device)))
     return learner, replay, [torch.Generator(device=device).manual_seed(run) for run in range(runs)]
 
 
@@ -160,7 +165,7 @@ def synchronize(device: str) -> None:
 def flops_per_round_and_step(scenario: str, algo: str, hp: Hyperparameters, num_envs: int) -> tuple[int, int]:
     """One lone run's update round and acting step."""
     spec = get(scenario)
-    learner, replay, _ = stacked(scenario, algo, hp, 1)
+    learner, replay, _ = stacked(scenario, algo, hp, 1, rows=4 * hp.batch_size)
     with FlopCounterMode(display=False) as update_counter:
         learner.update(replay, torch.Generator().manual_seed(0))
     with FlopCounterMode(display=False) as act_counter, torch.no_grad():
