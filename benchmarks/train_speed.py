@@ -35,9 +35,10 @@ from typing import Any
 import torch
 from torch.utils._python_dispatch import TorchDispatchMode
 from torch.utils.flop_counter import FlopCounterMode
+from update_round import stacked  # this folder's round benchmark: its learner and replay
 
 from agents.learner import Hyperparameters, Learner
-from agents.replay import Batch, ReplayBuffer
+from agents.replay import ReplayBuffer
 from agents.rollout import update_rounds_due
 from agents.training import TrainConfig, train_runs, train_seeds
 from arena.envs import MAX_CYCLES
@@ -59,24 +60,10 @@ def matmul_rate(device: str, repeats: int = 20) -> float:
     return 2 * size**3 * repeats / (time.perf_counter() - start)
 
 
-# a replay as full as a twelfth of the budget leaves it: a round's minibatch gather over 150,000 to 1,000,000 rows a run
-# cost the same, over a cache-resident 4096 rows about 11% less (K = 4, interleaved)
+# a replay as full as a twelfth of the budget leaves it: rounds over 150,000 to 1,000,000 rows a run cost within 3%
+# of each other, over a cache-resident 4096 rows 1-11% less (`update_round.py --runs 4 --replay
+# 4096,150000,375000,1000000`, three runs on the 2-core AMD EPYC)
 REPLAY_ROWS = 150_000
-
-
-def stacked(scenario: str, algo: str, hp: Hyperparameters, runs: int, device: str = "cpu",
-            rows: int = REPLAY_ROWS) -> tuple[Learner, ReplayBuffer, list[torch.Generator]]:
-    """A learner of `runs` runs of `algo` and a replay of `rows` random transitions for each, with their
-    generators."""
-    spec = get(scenario)
-    learner = Learner(spec, [dict.fromkeys(spec.agents, algo)] * runs, [hp] * runs,
-                      [torch.Generator().manual_seed(run) for run in range(runs)], device=device)
-    replay = ReplayBuffer(rows, spec.num_agents, learner.max_obs, spec.act_dim, device=device, runs=runs)
-    replay.add(Batch(torch.randn(runs, rows, spec.num_agents, learner.max_obs, device=device),
-                     torch.rand(runs, rows, spec.num_agents, spec.act_dim, device=device),
-                     torch.randn(runs, rows, spec.num_agents, device=device),
-                     torch.randn(runs, rows, spec.num_agents, learner.max_obs, device=device)))
-    return learner, replay, [torch.Generator(device=device).manual_seed(run) for run in range(runs)]
 
 
 PRODUCTS = {torch.ops.aten.bmm.default, torch.ops.aten.baddbmm.default, torch.ops.aten.mm.default,
@@ -165,7 +152,7 @@ def synchronize(device: str) -> None:
 def flops_per_round_and_step(scenario: str, algo: str, hp: Hyperparameters, num_envs: int) -> tuple[int, int]:
     """One lone run's update round and acting step."""
     spec = get(scenario)
-    learner, replay, _ = stacked(scenario, algo, hp, 1, rows=4 * hp.batch_size)
+    learner, replay, _ = stacked(scenario, algo, 1, 4 * hp.batch_size, hp)
     with FlopCounterMode(display=False) as update_counter:
         learner.update(replay, torch.Generator().manual_seed(0))
     with FlopCounterMode(display=False) as act_counter, torch.no_grad():
@@ -265,7 +252,7 @@ def main() -> None:
                   f"{budget}{utilisation}", flush=True)
             if args.jobs == 1:  # the rounds are timed in this process only
                 in_rounds, rounds_floor = clock.seconds / k, per_round * rounds / rate
-                share = products_share(*stacked(args.env, algo, hp, k, args.device))
+                share = products_share(*stacked(args.env, algo, k, REPLAY_ROWS, hp, args.device))
                 print(f"    update rounds {in_rounds:.2f} s ({in_rounds / rounds_floor:.2f}x their floor), of which "
                       f"matrix products about {share * in_rounds:.2f} s ({share * in_rounds / rounds_floor:.2f}x; "
                       f"{share:.0%} of a round, timed alone); acting, stepping and the replay "
