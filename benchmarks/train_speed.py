@@ -52,17 +52,17 @@ def matmul_rate(device: str, repeats: int = 20) -> float:
     a, b = torch.randn(size, size, device=device), torch.randn(size, size, device=device)
     for _ in range(3):
         a @ b
-    torch.cuda.synchronize() if device.startswith("cuda") else None
+    synchronize(device)
     start = time.perf_counter()
     for _ in range(repeats):
         a @ b
-    torch.cuda.synchronize() if device.startswith("cuda") else None
+    synchronize(device)
     return 2 * size**3 * repeats / (time.perf_counter() - start)
 
 
 # a replay as full as a twelfth of the budget leaves it: rounds over 150,000 to 1,000,000 rows a run cost within 3%
 # of each other, over a cache-resident 4096 rows 1-11% less (`update_round.py --runs 4 --replay
-# 4096,150000,375000,1000000`, three runs on the 2-core AMD EPYC)
+# 4096,150000,375000,1000000`, two runs and a scratch one before it, on the 2-core AMD EPYC)
 REPLAY_ROWS = 150_000
 
 
