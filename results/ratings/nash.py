@@ -35,7 +35,7 @@ def _program(n: int, m: int) -> tuple[cp.Problem, cp.Parameter, cp.Variable, cp.
 
 
 # the largest equilibrium gap a solution may leave on scores normalised to [0, 1]: Clarabel's optimal solutions
-# left 1e-9 to 6e-9 on thirty degenerate 28 x 28 games (5 duplicated rows, five score levels)
+# left 1e-9 to 6e-9 on 28 of thirty degenerate 28 x 28 games (5 duplicated rows, five score levels; it failed on two)
 GAP = 1e-6
 # Clarabel, cvxpy's default here, fails on some degenerate games; then SCS, held to 1e-8 (at its default 1e-4 it
 # left a gap of 2.5e-6 on a degenerate 28 x 28 game, where at 1e-8 it leaves about 1e-11)
