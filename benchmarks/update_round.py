@@ -31,7 +31,8 @@ def stacked(scenario: str, algo: str, runs: int = 1, rows: int = 50_000, hp: Hyp
     spec, hp = get(scenario), hp or Hyperparameters()
     learner = Learner(spec, [dict.fromkeys(spec.agents, algo)] * runs, [hp] * runs,
                       [torch.Generator().manual_seed(run) for run in range(runs)], device=device)
-    return learner, random_replay(learner, runs, rows, device), [torch.Generator().manual_seed(2 + run)
+    # the update generators live on the device the minibatch indices and noise are drawn on
+    return learner, random_replay(learner, runs, rows, device), [torch.Generator(device=device).manual_seed(2 + run)
                                                                  for run in range(runs)]
 
 
