@@ -152,9 +152,9 @@ def synchronize(device: str) -> None:
 def flops_per_round_and_step(scenario: str, algo: str, hp: Hyperparameters, num_envs: int) -> tuple[int, int]:
     """One lone run's update round and acting step."""
     spec = get(scenario)
-    learner, replay, _ = stacked(scenario, algo, 1, 4 * hp.batch_size, hp)
+    learner, replay, generators = stacked(scenario, algo, 1, 4 * hp.batch_size, hp)
     with FlopCounterMode(display=False) as update_counter:
-        learner.update(replay, torch.Generator().manual_seed(0))
+        learner.update(replay, generators)
     with FlopCounterMode(display=False) as act_counter, torch.no_grad():
         learner.act(torch.randn(1, num_envs, spec.num_agents, learner.max_obs), torch.Generator())
     return update_counter.get_total_flops(), act_counter.get_total_flops()
@@ -223,7 +223,7 @@ def main() -> None:
     for algo in args.algos.split(","):
         per_round, per_step = flops_per_round_and_step(args.env, algo, hp, args.num_envs)
         flops = per_round * rounds + per_step * steps
-        scale = (per_round * full_rounds + per_step * full_steps) / (per_round * rounds + per_step * steps)
+        scale = (per_round * full_rounds + per_step * full_steps) / flops
         print(f"{algo}: {rounds} update rounds x {per_round / 1e9:.3f} GFLOP + {steps} steps x "
               f"{per_step / 1e6:.2f} MFLOP per run ({flops / 1e9:.0f} GFLOP)")
         for k in (int(value) for value in args.runs.split(",")):
