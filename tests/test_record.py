@@ -1,6 +1,7 @@
 """The reproduction record (`results/reference/`) agrees with the zoo it was made from and with its plan
 (`results/reference/PLAN.md`): every committed disruption part froze exactly the zoo members of its scenario
-and algorithm, by their manifest hashes, with disruptor seeds 0, 1, 2, the plan's budget and no early stop."""
+and algorithm, by their manifest hashes, with disruptor seeds 0, 1, 2, the plan's budget and no early stop;
+every committed cross-play froze the plan's teams by their hashes, the same seeds for every algorithm."""
 
 from __future__ import annotations
 
@@ -63,6 +64,51 @@ def test_a_decisive_record_part_froze_its_zoo_member(member: Path) -> None:
     assert (final.episodes == PLAN["episodes"]).all() and not final.converged_early.any()
     points = pd.read_csv(part / "curves.csv").groupby("disruptor_seed").episode.apply(list)
     assert all(p == list(range(0, 20_001, 1000)) for p in points) and len(points) == len(seeds)
+
+
+CROSSPLAYS = sorted(path.parent for path in (DISRUPTION.parent).glob("crossplay*/run.json"))
+# the record's cross-plays (PLAN.md 2026-12-13 and 2026-12-17 (g)): per scenario the zoo's members at the same
+# seeds for every algorithm (0-2 in the first record, 0-9 in the decisive one) with the random team, or with the
+# alpha-sensitivity members of seeds 0-4 at the two alphas the selection did not choose
+CROSSPLAY_SEEDS = {"crossplay": ({3, 10}, "random"), "crossplay-alpha": ({10}, "alpha-sensitivity")}
+
+
+@pytest.mark.parametrize("record", CROSSPLAYS, ids=[path.name for path in CROSSPLAYS])
+def test_a_record_crossplay_froze_the_plan_s_teams(record: Path) -> None:
+    seed_counts, others = CROSSPLAY_SEEDS[record.name]
+    manifest = {f"zoo/{entry.path}": entry for entry in read_manifest()}
+    run = json.loads((record / "run.json").read_text())
+    assert {key: run["settings"][key] for key in ("count", "deterministic", "noise_seed", "profile")} == {
+        "count": 2500, "deterministic": False, "noise_seed": 0, "profile": "mpe2"}
+    teams = pd.DataFrame(run["population"])
+    listed = teams[teams.checkpoint.isin(list(manifest))]
+    assert (listed.sha256 == listed.checkpoint.map(lambda name: manifest[name].sha256)).all()
+    scenarios = sorted(set(teams.scenario))
+    assert len(scenarios) == 4
+    matrix = pd.read_csv(record / "matrix.csv")
+    for env in scenarios:
+        entries = [manifest[name] for name in listed.checkpoint[listed.scenario == env]]
+        zoo = [entry for entry in entries if entry.purpose == "zoo"]
+        seeds = {algo: sorted(entry.seed for entry in zoo if entry.algo == algo)
+                 for algo in ("ddpg", "maddpg", "m3ddpg")}
+        counts = {len(found) for found in seeds.values()}
+        assert len(counts) == 1 and counts <= seed_counts, f"{env}: {seeds}"
+        assert all(found == list(range(len(found))) for found in seeds.values()), f"{env}: {seeds}"
+        chosen = {entry.alpha for entry in zoo if entry.algo == "m3ddpg"}
+        if others == "random":
+            assert set(teams.checkpoint[teams.scenario == env]) - set(listed.checkpoint) == {f"random/{env}"}
+            size = len(zoo) + 1
+        else:
+            sensitivity = [entry for entry in entries if entry.purpose == "alpha-sensitivity"]
+            assert len(entries) == len(zoo) + len(sensitivity) == len(teams[teams.scenario == env])
+            assert sorted((entry.alpha, entry.seed) for entry in sensitivity) == sorted(
+                (alpha, seed) for alpha in {0.1, 0.01, 0.001} - chosen for seed in range(5))
+            size = len(entries)
+        cells = matrix[matrix.env == env]
+        assert len(cells) == size ** 2 and (cells.configs == 2500).all()
+        assert set(cells.normal_checkpoint) == set(cells.adversary_checkpoint) == set(
+            teams.checkpoint[teams.scenario == env])
+    assert run["cells"] == len(matrix)
 
 
 ROOT = Path(__file__).resolve().parent.parent
