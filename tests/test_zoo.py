@@ -36,6 +36,7 @@ from tournaments.zoo_training import (
     second_stage,
     select_alpha,
     selections,
+    training_time,
 )
 
 runner = CliRunner()
@@ -282,3 +283,25 @@ def test_the_zoo_commands(tmp_path) -> None:
     assert damaged.exit_code == 1 and "holds" in damaged.output and "1 problem(s)" in damaged.output
     missing = runner.invoke(app, ["zoo", "verify", "--zoo", str(tmp_path / "typo")])
     assert missing.exit_code == 1 and "no manifest" in missing.output
+
+
+def test_training_time_counts_a_batch_once_and_shares_its_wall_time() -> None:
+    """Members of one scenario and machine with the same wall time are one batch (their rows carry the batch's
+    time): its process-seconds count once and each member is charged its share; `arena zoo time` shows the
+    shipped zoo's."""
+    entry = read_manifest(ZOO_DIR)[0]
+    batch = [replace(entry, env="keep-away", seed=seed, wall_time_s=900.0) for seed in (3, 4, 5)]
+    lone = [replace(entry, env="keep-away", seed=6, wall_time_s=100.0),
+            replace(entry, env="keep-away", seed=7, wall_time_s=900.0, machine="another machine"),
+            replace(entry, env="predator-prey", seed=3, wall_time_s=900.0)]
+    table = training_time(batch + lone).set_index(["purpose", "env"])
+    keep_away, everything = table.loc[(entry.purpose, "keep-away")], table.loc[("all", "all")]
+    assert (keep_away.members, keep_away.batches, keep_away.process_s) == (5, 3, 900.0 + 100.0 + 900.0)
+    assert (keep_away.median_s, keep_away.least_s, keep_away.most_s) == (300.0, 100.0, 900.0)
+    assert (everything.members, everything.batches, everything.process_s) == (6, 4, 2800.0)
+    with pytest.raises(ZooError, match="no members"):
+        training_time([])
+    shown = runner.invoke(app, ["zoo", "time"])
+    assert shown.exit_code == 0, shown.output
+    total = training_time(read_manifest(ZOO_DIR)).iloc[-1]
+    assert f"{total.process_s:.3f}" in shown.output and f"{len(read_manifest(ZOO_DIR))}" in shown.output

@@ -104,6 +104,19 @@ def zoo_verify(zoo: ZooOption) -> None:
     typer.echo(f"ok: {len(read_manifest(zoo))} members verified in {zoo}")
 
 
+@zoo_app.command("time")
+def zoo_time(zoo: ZooOption) -> None:
+    """What the zoo's members cost to train: per purpose and scenario, members, batches, process-seconds, and
+    per member a batch's wall time over its size."""
+    from agents.model_zoo import read_manifest
+    from arena.display import print_frame
+    from tournaments.zoo_training import training_time
+
+    with one_line_errors():
+        table = training_time(read_manifest(zoo))
+    print_frame(f"Training time of the zoo {zoo}", table)
+
+
 @zoo_app.command("list")
 def zoo_list(zoo: ZooOption) -> None:
     """The zoo's manifest as a table, and how much of its plan is built."""
