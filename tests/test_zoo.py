@@ -20,6 +20,7 @@ from agents.learner import Hyperparameters
 from agents.model_zoo import ZOO_DIR, ZooError, add_member, member_dir, read_manifest, verify, write_manifest
 from agents.training import TrainConfig, train
 from arena.cli import app
+from results.training_time import training_time
 from tournaments import crossplay
 from tournaments.evaluation import EvaluationSettings
 from tournaments.population import default_population, teams
@@ -36,7 +37,6 @@ from tournaments.zoo_training import (
     second_stage,
     select_alpha,
     selections,
-    training_time,
 )
 
 runner = CliRunner()

@@ -326,31 +326,6 @@ def plan_progress(zoo: Path = ZOO_DIR) -> tuple[int, int, list[str]]:
     return len(done), planned(plan), todo
 
 
-def training_time(entries: Sequence[Entry]) -> pd.DataFrame:
-    """What the members cost to train, per purpose and scenario, and in all: members, batches (one process each),
-    the process-seconds they took, and per member a batch's wall time over its size (median, least, most).
-
-    The members of a batch share its wall time in their manifest rows (`agents.model_zoo`), so a batch is the
-    members of one scenario and machine with the same wall time to the millisecond; a lone run is a batch of one.
-    The builds ran their processes side by side, so the process-seconds exceed the build's own wall time."""
-    if not entries:
-        raise ZooError("no members: the zoo's manifest lists none")
-    rows = pd.DataFrame([{"purpose": e.purpose, "env": e.env, "machine": e.machine, "wall": e.wall_time_s}
-                         for e in entries])
-    sizes = rows.groupby(["env", "machine", "wall"]).wall.transform("size")
-    rows = rows.assign(batch=rows.groupby(["env", "machine", "wall"]).ngroup(), per_member=rows.wall / sizes)
-
-    def summary(group: pd.DataFrame) -> pd.Series:  # a batch's process-seconds are spread over its members
-        return pd.Series({"members": len(group), "batches": group.batch.nunique(),
-                          "process_s": group.per_member.sum(), "median_s": group.per_member.median(),
-                          "least_s": group.per_member.min(), "most_s": group.per_member.max()})
-
-    table = rows.groupby(["purpose", "env"], sort=False).apply(summary, include_groups=False).reset_index()
-    total = pd.DataFrame([{"purpose": "all", "env": "all", **summary(rows)}])
-    table = pd.concat([table, total], ignore_index=True)
-    return table.astype({"members": int, "batches": int})
-
-
 
 @dataclass(frozen=True)
 class BuildEvent:

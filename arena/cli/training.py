@@ -110,7 +110,7 @@ def zoo_time(zoo: ZooOption) -> None:
     per member a batch's wall time over its size."""
     from agents.model_zoo import read_manifest
     from arena.display import print_frame
-    from tournaments.zoo_training import training_time
+    from results.training_time import training_time
 
     with one_line_errors():
         table = training_time(read_manifest(zoo))
