@@ -123,8 +123,8 @@ def test_no_committed_result_names_a_machine_path() -> None:
                              text=True, check=True).stdout.split()
     texts = [ROOT / name for name in tracked if Path(name).suffix in (".csv", ".json", ".md", ".tex", ".sh")]
     assert texts, "no committed result files found"
-    named = {str(path.relative_to(ROOT)): ABSOLUTE.search(path.read_text()).group(0)
-             for path in texts if ABSOLUTE.search(path.read_text())}
+    named = {str(path.relative_to(ROOT)): found.group(0)
+             for path in texts if (found := ABSOLUTE.search(path.read_text()))}
     assert not named, f"absolute paths in committed files: {named}"
 
 
