@@ -128,6 +128,17 @@ def test_no_committed_result_names_a_machine_path() -> None:
     assert not named, f"absolute paths in committed files: {named}"
 
 
+def test_committed_files_stay_small() -> None:
+    """The zoo, at most 25 MB in all (PLAN.md 2026-12-17), is the one place a file may pass 5 MB: run outputs
+    stay in the ignored `runs/`, and the record keeps tables, never episodes."""
+    tracked = subprocess.run(["git", "-C", str(ROOT), "ls-files", "-z"], capture_output=True, text=True,
+                             check=True).stdout.split("\0")
+    sizes = {name: (ROOT / name).stat().st_size for name in tracked if name and (ROOT / name).is_file()}
+    zoo = sum(size for name, size in sizes.items() if name.startswith("agents/zoo/"))
+    assert 0 < zoo <= 25 * 10**6, f"the zoo holds {zoo / 10**6:.1f} MB, above 25"
+    large = {name: size for name, size in sizes.items() if size > 5 * 10**6 and not name.startswith("agents/zoo/")}
+    assert not large, f"files over 5 MB outside agents/zoo/: {large}"
+
 def test_the_path_pattern_catches_machine_paths() -> None:
     for path in ('"/work/main/agents/zoo/x"', "at /home/user/runs", "C:\\Users\\me", ",/tmp/cache,"):
         assert ABSOLUTE.search(path), path
