@@ -129,7 +129,7 @@ def test_no_committed_result_names_a_machine_path() -> None:
 
 
 def test_committed_files_stay_small() -> None:
-    """The zoo, at most 25 MB in all (PLAN.md 2026-12-17), is the one place a file may pass 5 MB: run outputs
+    """The zoo, kept within 25 MB in all so that a clone stays light, is the one place a file may pass 5 MB: run outputs
     stay in the ignored `runs/`, and the record keeps tables, never episodes."""
     tracked = subprocess.run(["git", "-C", str(ROOT), "ls-files", "-z"], capture_output=True, text=True,
                              check=True).stdout.split("\0")
