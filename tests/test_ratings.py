@@ -136,6 +136,27 @@ def test_openspiel_gives_the_same_ratings_on_the_record_matrix(env) -> None:
     assert masses["adversary"] == pytest.approx(expected[1], abs=1e-12)
 
 
+@pytest.mark.parametrize("shape", [(1, 1), (1, 4), (5, 1), (2, 2), (6, 9), (12, 7)])
+def test_the_infinite_alpha_chain_is_openspiel_s(shape) -> None:
+    """Transition by transition, on games with ties (payoffs on a few levels, and within np.isclose), and the
+    stationary masses to the precision of OpenSpiel's eigenvectors."""
+    from open_spiel.python.egt import alpharank
+
+    from results.ratings.alpharank import NOISE, infinite_alpha_chain, stationary
+
+    rng = np.random.default_rng(sum(shape))
+    normal = rng.integers(0, 3, size=shape).astype(float)
+    adversary = rng.normal(size=shape)
+    adversary[0] = adversary[0, 0] * (1 + 1e-9)  # ties within isclose's relative tolerance
+    with np.errstate(divide="ignore"):  # OpenSpiel's eta of a one-profile game, never used
+        expected, _ = alpharank._get_multipop_transition_matrix([normal, adversary], False, 50, 1.0,
+                                                               use_inf_alpha=True, inf_alpha_eps=NOISE)
+    chain = infinite_alpha_chain(normal, adversary)
+    # the diagonals are 1 minus a sum of the (n - 1) + (m - 1) moves, taken in another order
+    assert chain == pytest.approx(expected, abs=sum(shape) * np.finfo(float).eps)
+    pi = alpharank.compute([normal, adversary], m=50, alpha=1.0, use_inf_alpha=True)[2]
+    assert stationary(chain) == pytest.approx(pi, abs=1e-12)
+
 def test_the_algorithm_level_has_intervals_from_the_runs() -> None:
     from tests.test_tables import PAPER, synthetic_episodes
 
