@@ -106,10 +106,14 @@ class Report:
     sections: list[str] = field(default_factory=list)
     files: list[Path] = field(default_factory=list)
 
-    def table(self, name: str, title: str, shown: pd.DataFrame, numbers: pd.DataFrame, note: str = "") -> None:
+    def table(self, name: str, title: str, shown: pd.DataFrame, numbers: pd.DataFrame, note: str = "",
+              linked: bool = False) -> None:
+        """A table in REPORT.md and beside it as CSV, Markdown and LaTeX; `linked`: the files only, for a table
+        of a row per team and rating, which at a 10-seed zoo would be a thousand lines of the report."""
         self.files += tables.write_table(shown, numbers, self.out / name, title)
-        text = f"### {title}\n\n{note + chr(10) + chr(10) if note else ''}{shown.to_markdown(index=False)}\n"
-        self.sections.append(text + f"\n([CSV]({name}.csv), [LaTeX]({name}.tex))\n")
+        body = (f"{len(shown)} rows: [Markdown]({name}.md), [CSV]({name}.csv), [LaTeX]({name}.tex)\n" if linked
+                else f"{shown.to_markdown(index=False)}\n\n([CSV]({name}.csv), [LaTeX]({name}.tex))\n")
+        self.sections.append(f"### {title}\n\n{note + chr(10) + chr(10) if note else ''}{body}")
 
     def figure(self, paths: list[Path], title: str, caption: str) -> None:
         self.files += paths
@@ -186,13 +190,13 @@ def ratings_section(report: Report, results: Results, scenarios: Mapping[str, Sc
     titles = {name: r.title for name, r in RATINGS.items()}
     table = rated.table.assign(rating=rated.table["rating"].map(lambda n: titles.get(n, n)))
     counts = ["rank", "rank_stability"] + (["exploitability"] if results.final is not None else [])
-    for level, name, title, note in (
+    for level, name, title, note, linked in (
             ("algorithm", "ratings", "Ratings per algorithm", "An algorithm's teams taken together (its runs' "
              "results averaged over the report's pairs). Rank stability: the share of bootstrap draws in which it "
              "keeps its rank." + (" Exploitability: the drop a disruptor inflicts on its normal team (the "
-                                  "disruption table's gap)." if results.final is not None else "")),
+                                  "disruption table's gap)." if results.final is not None else ""), False),
             ("team", "ratings_teams", "Ratings per team (checkpoint)", "Every checkpoint's teams; intervals and "
-             "rank stability from the configuration blocks alone (a checkpoint is a fixed object).")):
+             "rank stability from the configuration blocks alone (a checkpoint is a fixed object).", True)):
         part = table[table["level"] == level].drop(columns="level").reset_index(drop=True)
         shown = tables.display(part, {"value": "Rating [95% CI]"}, counts).assign(
             Rating=part["rating"], Role=part["role"], Note=part["note"],
@@ -200,7 +204,7 @@ def ratings_section(report: Report, results: Results, scenarios: Mapping[str, Sc
             else part["entity"])
         shown = shown[["Scenario", "Rating", "Role", "Team", "Rating [95% CI]", *counts[:1],
                        *[c.replace("_", " ") for c in counts[1:]], "Note"]].rename(columns={"rank": "Rank"})
-        report.table(name, title, shown, part, note)
+        report.table(name, title, shown, part, note, linked)
     numbers = table[(table["level"] == "algorithm") & table["value"].notna()]
     if len(numbers):
         report.figure(figures.ratings_figure(numbers, {r.title: r.title for r in RATINGS.values()},

@@ -217,6 +217,11 @@ def test_arena_rate_and_export_on_the_command_line(tmp_path) -> None:
     assert done.exit_code == 0, done.output
     text = (tmp_path / "r" / "RATINGS.md").read_text()
     assert "## Ratings" in text and "alpha-Rank" in text and (tmp_path / "r" / "ratings.tex").is_file()
+    # the per-team table is linked, not inlined: every team is in its Markdown file and in no row of the report
+    teams = pd.read_csv(tmp_path / "r" / "ratings_teams.csv").entity.dropna().unique()
+    linked = (tmp_path / "r" / "ratings_teams.md").read_text()
+    assert len(teams) and all(team in linked and team not in text for team in teams)
+    assert f"{len(linked.splitlines()) - 2} rows: [Markdown](ratings_teams.md)" in text
     assert (tmp_path / "r" / "performance_profiles.png").is_file()
     done = runner.invoke(app, ["export", "marl-eval", str(run), "--out", str(tmp_path / "m.json")])
     assert done.exit_code == 0 and "mpe" in json.loads((tmp_path / "m.json").read_text())
