@@ -23,8 +23,8 @@ def training_time(entries: Sequence[Entry]) -> pd.DataFrame:
         raise ZooError("no members: the zoo's manifest lists none")
     rows = pd.DataFrame([{"purpose": e.purpose, "env": e.env, "machine": e.machine, "wall": e.wall_time_s}
                          for e in entries])
-    sizes = rows.groupby(["env", "machine", "wall"]).wall.transform("size")
-    rows = rows.assign(batch=rows.groupby(["env", "machine", "wall"]).ngroup(), per_member=rows.wall / sizes)
+    batches = rows.groupby(["env", "machine", "wall"])
+    rows = rows.assign(batch=batches.ngroup(), per_member=rows.wall / batches.wall.transform("size"))
 
     def summary(group: pd.DataFrame) -> pd.Series:  # a batch's process-seconds are spread over its members
         return pd.Series({"members": len(group), "batches": group.batch.nunique(),

@@ -157,6 +157,7 @@ def test_the_infinite_alpha_chain_is_openspiel_s(shape) -> None:
     pi = alpharank.compute([normal, adversary], m=50, alpha=1.0, use_inf_alpha=True)[2]
     assert stationary(chain) == pytest.approx(pi, abs=1e-12)
 
+
 def test_the_algorithm_level_has_intervals_from_the_runs() -> None:
     from tests.test_tables import PAPER, synthetic_episodes
 

@@ -66,7 +66,7 @@ def test_a_decisive_record_part_froze_its_zoo_member(member: Path) -> None:
     assert all(p == list(range(0, 20_001, 1000)) for p in points) and len(points) == len(seeds)
 
 
-CROSSPLAYS = sorted(path.parent for path in (DISRUPTION.parent).glob("crossplay*/run.json"))
+CROSSPLAYS = sorted(path.parent for path in DISRUPTION.parent.glob("crossplay*/run.json"))
 # the record's cross-plays (PLAN.md 2026-12-13 and 2026-12-17 (g)): per scenario the zoo's members at the same
 # seeds for every algorithm (0-2 in the first record, 0-9 in the decisive one) with the random team, or with the
 # alpha-sensitivity members of seeds 0-4 at the two alphas the selection did not choose
@@ -87,6 +87,7 @@ def test_a_record_crossplay_froze_the_plan_s_teams(record: Path) -> None:
     assert len(scenarios) == 4
     matrix = pd.read_csv(record / "matrix.csv")
     for env in scenarios:
+        present = set(teams.checkpoint[teams.scenario == env])
         entries = [manifest[name] for name in listed.checkpoint[listed.scenario == env]]
         zoo = [entry for entry in entries if entry.purpose == "zoo"]
         seeds = {algo: sorted(entry.seed for entry in zoo if entry.algo == algo)
@@ -96,18 +97,17 @@ def test_a_record_crossplay_froze_the_plan_s_teams(record: Path) -> None:
         assert all(found == list(range(len(found))) for found in seeds.values()), f"{env}: {seeds}"
         chosen = {entry.alpha for entry in zoo if entry.algo == "m3ddpg"}
         if others == "random":
-            assert set(teams.checkpoint[teams.scenario == env]) - set(listed.checkpoint) == {f"random/{env}"}
+            assert present - set(listed.checkpoint) == {f"random/{env}"}
             size = len(zoo) + 1
         else:
             sensitivity = [entry for entry in entries if entry.purpose == "alpha-sensitivity"]
-            assert len(entries) == len(zoo) + len(sensitivity) == len(teams[teams.scenario == env])
+            assert len(entries) == len(zoo) + len(sensitivity) == len(present)
             assert sorted((entry.alpha, entry.seed) for entry in sensitivity) == sorted(
                 (alpha, seed) for alpha in {0.1, 0.01, 0.001} - chosen for seed in range(5))
             size = len(entries)
         cells = matrix[matrix.env == env]
         assert len(cells) == size ** 2 and (cells.configs == 2500).all()
-        assert set(cells.normal_checkpoint) == set(cells.adversary_checkpoint) == set(
-            teams.checkpoint[teams.scenario == env])
+        assert set(cells.normal_checkpoint) == set(cells.adversary_checkpoint) == present
     assert run["cells"] == len(matrix)
 
 
@@ -129,8 +129,8 @@ def test_no_committed_result_names_a_machine_path() -> None:
 
 
 def test_committed_files_stay_small() -> None:
-    """The zoo, kept within 25 MB in all so that a clone stays light, is the one place a file may pass 5 MB: run outputs
-    stay in the ignored `runs/`, and the record keeps tables, never episodes."""
+    """The zoo, kept within 25 MB in all so that a clone stays light, is the one place a file may pass 5 MB: run
+    outputs stay in the ignored `runs/`, and the record keeps tables, never episodes."""
     tracked = subprocess.run(["git", "-C", str(ROOT), "ls-files", "-z"], capture_output=True, text=True,
                              check=True).stdout.split("\0")
     sizes = {name: (ROOT / name).stat().st_size for name in tracked if name and (ROOT / name).is_file()}
@@ -138,6 +138,7 @@ def test_committed_files_stay_small() -> None:
     assert 0 < zoo <= 25 * 10**6, f"the zoo holds {zoo / 10**6:.1f} MB, above 25"
     large = {name: size for name, size in sizes.items() if size > 5 * 10**6 and not name.startswith("agents/zoo/")}
     assert not large, f"files over 5 MB outside agents/zoo/: {large}"
+
 
 def test_the_path_pattern_catches_machine_paths() -> None:
     for path in ('"/work/main/agents/zoo/x"', "at /home/user/runs", "C:\\Users\\me", ",/tmp/cache,"):

@@ -7,11 +7,11 @@ The rating builds that chain with arrays (`infinite_alpha_chain`) and solves for
 directly: OpenSpiel's `compute` builds it in a Python loop over profiles and takes every left and right
 eigenvector of the dense chain, and a rating is recomputed for every deleted block and bootstrap draw. At the
 record's 31 x 31 teams a call took 284 s there against 0.8 s here (random payoffs, a 2-core machine shared with
-two training processes). The chain is OpenSpiel's, transition by transition (its rule: a mutant
-profile is entered with eta (1 - eps) when its mover's payoff is higher, eta eps when lower, eta / 2 when
-`np.isclose`; eta one over the moves away), and `tests/test_ratings.py` holds both to agree. The sweep, the
-masses against alpha, is a detail drawn in a figure on the few algorithms of a scenario: OpenSpiel's `compute`
-at each finite alpha."""
+two training processes). The chain is OpenSpiel's, transition by transition (its rule: a mutant profile is
+entered with eta (1 - eps) when its mover's payoff is higher, eta eps when lower, eta / 2 within `np.isclose`;
+eta is one over the moves away), and `tests/test_ratings.py` holds both to agree. The sweep, the masses against
+alpha, is a detail drawn in a figure on the few algorithms of a scenario: OpenSpiel's `compute` at each finite
+alpha."""
 
 from __future__ import annotations
 
