@@ -106,8 +106,15 @@ def test_a_transitive_chain_gives_the_elo_order() -> None:
 
 
 def _record_game(env: str) -> tuple[GameData, pd.DataFrame]:
+    """The record's game in `env` among the random team and the zoo's seeds 0-2 (10 x 10 teams in the 3-seed
+    and the 10-seed record alike): OpenSpiel's alpha-Rank takes minutes on the 10-seed record's 31 x 31."""
     episodes = matrix_episodes(RECORD)
-    games = episodes[episodes.env == env]
+
+    def kept(label: pd.Series) -> pd.Series:
+        return label.str.startswith("random/") | label.str.fullmatch(r"zoo/.*/seed-[0-2]")
+
+    games = episodes[(episodes.env == env) & kept(episodes.normal_checkpoint) & kept(episodes.adversary_checkpoint)]
+    assert games.normal_checkpoint.nunique() == games.adversary_checkpoint.nunique() == 10
     return GameData(ScenarioRuns(games), ScenarioRuns(games, value="adversary_reward"), 1), games
 
 
