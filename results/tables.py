@@ -185,10 +185,13 @@ def disruption_robustness(final: pd.DataFrame) -> pd.DataFrame:
 def disruption_by_seat(final: pd.DataFrame) -> pd.DataFrame:
     """`disruption_robustness` per seat, for the scenarios whose victims had a disruptor per seat (a cooperative
     team, `tournaments.seating`): each seat's runs alone, so the weakest seat shows. Ordered by scenario, seat,
-    then victim algorithm."""
+    then victim algorithm. A scenario is seated when a victim and disruptor seed have more than one run, not
+    when the column has several values: a part written before the column existed reads "" beside a later
+    part's name for the same whole adversary side."""
     if SEAT not in final.columns:
         return pd.DataFrame()
-    seated = final[final.groupby("env")[SEAT].transform("nunique") > 1]
+    runs_per_seed = final.groupby(["env", "victim_sha256", "disruptor_seed"], observed=True)[SEAT].transform("size")
+    seated = final[runs_per_seed.groupby(final["env"], observed=True).transform("max") > 1]
     frames = []
     for env in scenario_order(seated["env"].unique()):
         for seat in sorted(seated.loc[seated["env"] == env, SEAT].unique()):

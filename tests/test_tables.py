@@ -104,6 +104,24 @@ def test_disruption_robustness_and_curve_bands() -> None:
     assert start["mean"].item() == pytest.approx(14.0) and start["low"].item() < 14.0 < start["high"].item()
 
 
+def test_only_a_victim_with_a_disruptor_per_seat_is_shown_per_seat() -> None:
+    """A cooperative victim has one run per seat and disruptor seed; parts of a competitive scenario name the
+    whole adversary side, or nothing where they predate the column, and are no seats."""
+    def final(env: str, seats: list[str], victims: range) -> list[dict]:
+        return [{"env": env, "victim_checkpoint": f"v{v}", "victim_sha256": f"{env}{v}", "victim_algo": "maddpg",
+                 "disruptor_seed": 0, "disruptor_agents": seat, "episodes": 1000, "initial_normal_reward": 1.0,
+                 "final_normal_reward": 0.5 + 0.1 * k + 0.01 * v, "gap": 0.5}
+                for v in victims for k, seat in enumerate(seats)]
+
+    mixed = pd.DataFrame(final("covert-communication", [""], range(3)) + final("covert-communication", ["eve_0"],
+                                                                              range(3, 6)))
+    assert tables.disruption_by_seat(mixed).empty
+    cooperative = final("cooperative-navigation", ["agent_0", "agent_1"], range(3))
+    by_seat = tables.disruption_by_seat(pd.concat([mixed, pd.DataFrame(cooperative)], ignore_index=True))
+    assert list(by_seat.env) == ["cooperative-navigation"] * 2 and list(by_seat.seat) == ["agent_0", "agent_1"]
+    assert list(by_seat.final) == pytest.approx([0.51, 0.61])
+
+
 def test_written_tables(tmp_path) -> None:
     matrix = tables.crossplay_matrix(by_scenario(synthetic_episodes(PAPER, noise=1.0)))
     shown = tables.display(matrix, {"normal_reward": "Normal return [95% CI]"}, ["normal_seeds", "episodes"])
