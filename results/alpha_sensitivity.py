@@ -69,7 +69,7 @@ def _labels(frame: pd.DataFrame | None, columns: Sequence[tuple[str, str]], algo
         return set()
     found = set()
     for checkpoint, algo_column in columns:
-        rows = frame.loc[frame[algo_column].astype(str) == algo, ["env", checkpoint]].drop_duplicates()
+        rows = frame.loc[frame[algo_column] == algo, ["env", checkpoint]].drop_duplicates()
         found |= {(str(env), str(label)) for env, label in rows.itertuples(index=False)}
     return found
 
@@ -80,10 +80,10 @@ def _relabel(frame: pd.DataFrame | None, columns: Sequence[tuple[str, str]],
         return frame
     frame = frame.copy()
     for checkpoint, algo in columns:
-        keys = pd.Series(list(zip(frame["env"].astype(str), frame[checkpoint].astype(str), strict=True)),
-                         index=frame.index)
-        renamed = keys.map(labels)
-        frame[algo] = renamed.where(renamed.notna(), frame[algo].astype(str))
+        # per team, not per row: a cross-play has millions of rows and a few hundred teams
+        teams = frame.groupby(["env", checkpoint], observed=True, sort=False, dropna=False)
+        names = [labels.get((str(env), str(label)), str(name)) for (env, label), name in teams[algo].first().items()]
+        frame[algo] = pd.Series(names, dtype=str).to_numpy()[teams.ngroup().to_numpy()]
     return frame
 
 
@@ -112,11 +112,11 @@ def by_alpha(results: Results) -> tuple[Results, dict[tuple[str, str], int]]:
 def _with_seeds(frame: pd.DataFrame, env: str, columns: Sequence[tuple[str, str]], algos: Iterable[str],
                 seeds: dict[tuple[str, str], int], wanted: set[int]) -> pd.DataFrame:
     """`env`'s rows without any team of `algos` whose training seed is not in `wanted`."""
-    frame = frame[frame["env"].astype(str) == env]
+    frame = frame[frame["env"] == env]
     dropped = {label for (e, label), seed in seeds.items() if e == env and seed not in wanted}
     keep = np.ones(len(frame), dtype=bool)
     for checkpoint, algo in columns:
-        keep &= ~(frame[checkpoint].astype(str).isin(dropped) & frame[algo].astype(str).isin(set(algos))).to_numpy()
+        keep &= ~(frame[checkpoint].isin(dropped) & frame[algo].isin(set(algos))).to_numpy()
     return frame[keep]
 
 
@@ -161,5 +161,5 @@ def sweep(results: Results, seeds: dict[tuple[str, str], int], wanted: Iterable[
 
 
 def _alpha_labels(frame: pd.DataFrame, columns: Sequence[tuple[str, str]], env: str) -> set[str]:
-    rows = frame[frame["env"].astype(str) == env]
-    return {str(a) for _, algo in columns for a in rows[algo].astype(str).unique() if label_alpha(str(a)) is not None}
+    rows = frame[frame["env"] == env]
+    return {str(a) for _, algo in columns for a in rows[algo].unique() if label_alpha(str(a)) is not None}

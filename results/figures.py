@@ -288,9 +288,10 @@ def figure3(curves: pd.DataFrame, stem: str | Path) -> list[Path]:
 # ---------------------------------------------------------------------------------------------------- heat map
 
 
-def _natural(text: str) -> list[Any]:
-    """Sort key: seed2 before seed10."""
-    return [int(part) if part.isdigit() else part for part in re.split(r"(\d+)", text)]
+def _natural(text: str) -> tuple[list[Any], str]:
+    """Sort key: seed2 before seed10; the text itself breaks ties ("alpha-0.1" and "alpha-0.01" read the same
+    numbers), so an order never depends on the order the labels came in."""
+    return [int(part) if part.isdigit() else part for part in re.split(r"(\d+)", text)], text
 
 
 def _shorten(text: str, chars: int) -> str:

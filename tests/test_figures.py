@@ -3,6 +3,10 @@
 from __future__ import annotations
 
 import itertools
+import os
+import subprocess
+import sys
+from pathlib import Path
 
 import matplotlib
 
@@ -260,6 +264,25 @@ def test_training_curves_one_legend_entry_per_algorithm(tmp_path):
                            for name in ["m3ddpg", "maddpg", "qmix"] for _ in range(3)]
     assert figure._supxlabel.get_text() == "Training episodes"
     check_files(figures.training_curves(table, tmp_path / "training"), figures.COLUMN_WIDTH)
+
+
+def test_training_curves_draw_their_lines_in_one_order_in_every_process():
+    """Labels whose numbers read the same ("alpha-0.1" and "alpha-0.01") are drawn in one order whatever the
+    process's string hashing (the two seeds below order a set of the two labels differently)."""
+    script = """
+import pandas as pd
+from results import figures
+rows = [{"env": "keep-away", "checkpoint": f"zoo/alpha-sensitivity/keep-away/alpha-{alpha}/seed-0",
+         "normal_algo": "m3ddpg", "adversary_algo": "m3ddpg", "episodes": episode,
+         "reward_normal_team": shift + episode / 1000, "reward_adversary_team": 0.0}
+        for alpha, shift in (("0.1", 0.0), ("0.01", 3.0)) for episode in (1000, 2000)]
+figure = figures.draw_training_curves(pd.DataFrame(rows))
+print([float(line.get_ydata()[0]) for line in figure.axes[0].get_lines()])
+"""
+    root = Path(__file__).resolve().parent.parent
+    orders = {subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True, cwd=root,
+                             env={**os.environ, "PYTHONHASHSEED": seed}).stdout for seed in ("0", "1")}
+    assert len(orders) == 1, orders
 
 
 # ---------------------------------------------------------------------------------------------------- input
