@@ -83,7 +83,7 @@ def _relabel(frame: pd.DataFrame | None, columns: Sequence[tuple[str, str]],
         # per team, not per row: a cross-play has millions of rows and a few hundred teams
         teams = frame.groupby(["env", checkpoint], observed=True, sort=False, dropna=False)
         names = [labels.get((str(env), str(label)), str(name)) for (env, label), name in teams[algo].first().items()]
-        frame[algo] = pd.Series(names, dtype=str).to_numpy()[teams.ngroup().to_numpy()]
+        frame[algo] = np.array(names, dtype=object)[teams.ngroup().to_numpy()]
     return frame
 
 
